@@ -1,0 +1,1 @@
+"""Pure-jnp geometry: quaternions, rotations, lines, cameras and the articulation transform."""
