@@ -1,1 +1,33 @@
-"""Pure-jnp geometry: quaternions, rotations, lines, cameras and the articulation transform."""
+"""Pure-jnp geometry: quaternions, rotations, lines, cameras and the articulation transform.
+
+Every function takes any leading batch dimensions, is jit/vmap/grad-safe and has finite values
+and gradients at degenerate inputs (zero vectors, zero angles, coincident points).
+Quaternions are (w, x, y, z); cameras are OpenCV world-to-camera.
+"""
+
+from artsplat_jax.geometry._safe import safe_norm, safe_normalize, safe_sqrt
+from artsplat_jax.geometry.articulation import PRISMATIC, REVOLUTE, STATIC, articulate
+from artsplat_jax.geometry.camera import (camera_centers, compose_extrinsics,
+                                          depth_to_camera_points, extri_intri_to_pose_encoding,
+                                          invert_extrinsics, normalize_to_first_camera,
+                                          pixel_grid, pose_encoding_to_extri_intri,
+                                          project_points, to_homogeneous, transform_points,
+                                          unproject_depth, vggt_to_pixel_center_K)
+from artsplat_jax.geometry.lines import (axis_angle_error_deg, closest_point_on_line,
+                                         line_distance, perpendicular_distance, plucker)
+from artsplat_jax.geometry.quaternion import (quat_conjugate, quat_from_axis_angle,
+                                              quat_multiply, quat_normalize, quat_to_rotmat,
+                                              rotmat_to_quat, wxyz_to_xyzw, xyzw_to_wxyz)
+from artsplat_jax.geometry.rotation import rodrigues, skew
+
+__all__ = [
+    "STATIC", "REVOLUTE", "PRISMATIC", "articulate",
+    "axis_angle_error_deg", "camera_centers", "closest_point_on_line", "compose_extrinsics",
+    "depth_to_camera_points", "extri_intri_to_pose_encoding", "invert_extrinsics",
+    "line_distance", "normalize_to_first_camera", "perpendicular_distance", "pixel_grid",
+    "plucker", "pose_encoding_to_extri_intri", "project_points", "quat_conjugate",
+    "quat_from_axis_angle", "quat_multiply", "quat_normalize", "quat_to_rotmat", "rodrigues",
+    "rotmat_to_quat", "safe_norm", "safe_normalize", "safe_sqrt", "skew", "to_homogeneous",
+    "transform_points", "unproject_depth", "vggt_to_pixel_center_K", "wxyz_to_xyzw",
+    "xyzw_to_wxyz",
+]

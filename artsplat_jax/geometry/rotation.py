@@ -1,0 +1,32 @@
+"""Axis-angle rotations (Rodrigues' formula). Right-handed: positive angle = counter-clockwise
+looking down the axis towards its origin. Angles in radians; any leading batch dimensions."""
+
+import jax.numpy as jnp
+
+from artsplat_jax.geometry._safe import EPS2, safe_normalize
+
+
+def skew(v):
+  """Cross-product matrix [v]_x [..., 3, 3] of v [..., 3], so that [v]_x w = v × w."""
+  x, y, z = v[..., 0], v[..., 1], v[..., 2]
+  o = jnp.zeros_like(x)
+  return jnp.stack([
+      jnp.stack([o, -z, y], -1),
+      jnp.stack([z, o, -x], -1),
+      jnp.stack([-y, x, o], -1),
+  ], -2)
+
+
+def rodrigues(axis, angle):
+  """R(â, θ) = I + sin θ [â]_x + (1 − cos θ) [â]_x², the paper's rotation, -> [..., 3, 3].
+
+  axis [..., 3] is normalized inside (a zero axis gives I); angle [...] radians.
+  """
+  a = safe_normalize(axis)
+  ok = jnp.sum(axis * axis, axis=-1) > EPS2
+  theta = jnp.where(ok, angle, 0.0)
+  K = skew(a)
+  s = jnp.sin(theta)[..., None, None]
+  c = (1.0 - jnp.cos(theta))[..., None, None]
+  eye = jnp.eye(3, dtype=K.dtype)
+  return eye + s * K + c * (K @ K)
