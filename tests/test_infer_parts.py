@@ -1,0 +1,116 @@
+"""Part discovery on synthetic joint maps: counts, labels, part-level joints, warnings."""
+
+import numpy as np
+import pytest
+
+from artsplat_jax.infer.parts import PartConfig, discover_parts
+
+
+def _unit(v):
+    v = np.asarray(v, float)
+    return v / np.linalg.norm(v)
+
+
+def _joint_rows(n, jtype, axis, pivot, values, rng, axis_noise=0.01, pivot_noise=0.005):
+    """n Gaussians per state with noisy per-pixel predictions of one joint."""
+    rows, states = [], []
+    for s, v in enumerate(values):
+        jm = np.zeros((n, 11))
+        jm[:, jtype] = 5.0  # type logit
+        a = axis + axis_noise * rng.normal(size=(n, 3))
+        a /= np.linalg.norm(a, axis=1, keepdims=True)
+        jm[:, 3:6] = a
+        if jtype == 1:
+            jm[:, 6:9] = pivot + pivot_noise * rng.normal(size=(n, 3))
+            jm[:, 9] = v + 0.01 * rng.normal(size=n)
+        elif jtype == 2:
+            jm[:, 10] = v + 0.005 * rng.normal(size=n)
+        rows.append(jm)
+        states.append(np.full(n, s))
+    return np.concatenate(rows), np.concatenate(states)
+
+
+def _line_point(axis, p):
+    return p - (p @ axis) * axis
+
+
+def test_recovers_two_revolute_one_prismatic_and_base():
+    rng = np.random.default_rng(1)
+    joints = [
+        (1, _unit([0, 1, 0]), np.array([0.3, 0.0, 1.0]), [0.2, 1.1], 1500),
+        (1, _unit([0, 1, 0]), np.array([-0.3, 0.0, 1.0]), [0.0, 0.7], 900),
+        (2, _unit([0, 0, -1]), np.zeros(3), [0.05, 0.25], 600),
+    ]
+    base_jm, base_st = _joint_rows(3000, 0, np.zeros(3), np.zeros(3), [0, 0], rng)
+    jms, sts, truth = [base_jm], [base_st], [np.zeros(len(base_st), int)]
+    for k, (t, a, p, vals, n) in enumerate(joints):
+        jm, st = _joint_rows(n, t, a, p, vals, rng)
+        jms.append(jm), sts.append(st), truth.append(np.full(len(st), k + 1))
+    jm, st, truth = map(np.concatenate, (jms, sts, truth))
+    perm = rng.permutation(len(st))
+    jm, st, truth = jm[perm], st[perm], truth[perm]
+    seg = discover_parts(jm, st, num_states=2, config=PartConfig(max_samples=1500))
+    assert seg.message is None
+    assert len(seg.parts) == 3
+    for part in seg.parts:
+        members = truth[seg.labels == part.index]
+        k = np.bincount(members).argmax()
+        assert (members == k).mean() > 0.99
+        t, a, p, vals, _ = joints[k - 1]
+        assert part.joint_type == t
+        assert np.degrees(np.arccos(np.clip(part.axis @ a, -1, 1))) < 1.0
+        if t == 1:
+            np.testing.assert_allclose(part.pivot, _line_point(a, p), atol=0.01)
+        np.testing.assert_allclose(part.values, vals, atol=0.01)
+        assert part.warning is None
+        assert 0.0 < part.confidence <= 1.0
+    assert (seg.labels[truth == 0] == 0).mean() > 0.99
+
+
+def test_single_revolute_part_and_exact_oracle_inputs():
+    """Noise-free (oracle-like) identical rows must still form exactly one part."""
+    rng = np.random.default_rng(2)
+    jm, st = _joint_rows(800, 1, _unit([1, 0, 0]), np.array([0, 0.1, 0.9]), [0.0, 0.5], rng,
+                         axis_noise=0.0, pivot_noise=0.0)
+    jm[:, 9] = np.where(st == 0, 0.0, 0.5)
+    base, bst = _joint_rows(800, 0, np.zeros(3), np.zeros(3), [0, 0], rng)
+    seg = discover_parts(np.concatenate([jm, base]), np.concatenate([st, bst]), 2)
+    assert len(seg.parts) == 1
+    part = seg.parts[0]
+    np.testing.assert_allclose(part.values, [0.0, 0.5], atol=1e-9)
+    assert part.diagnostics["axis_spread_deg"] < 1e-3
+    assert part.support == 1600
+
+
+def test_static_object_gives_message_not_crash():
+    rng = np.random.default_rng(3)
+    jm, st = _joint_rows(500, 0, np.zeros(3), np.zeros(3), [0, 0], rng)
+    seg = discover_parts(jm, st, 2)
+    assert seg.parts == [] and (seg.labels == 0).all()
+    assert "static" in seg.message
+
+
+def test_small_motion_is_flagged_and_lowers_confidence():
+    rng = np.random.default_rng(4)
+    jm_small, st = _joint_rows(600, 1, _unit([0, 1, 0]), np.array([0.2, 0, 1]), [0.3, 0.33], rng)
+    jm_big, st2 = _joint_rows(600, 1, _unit([0, 1, 0]), np.array([0.2, 0, 1]), [0.3, 1.3], rng)
+    small = discover_parts(jm_small, st, 2).parts[0]
+    big = discover_parts(jm_big, st2, 2).parts[0]
+    assert small.warning is not None and "distrust" in small.warning
+    assert big.warning is None
+    assert small.confidence < 0.5 * big.confidence
+
+
+def test_tiny_clusters_are_dissolved_into_base():
+    rng = np.random.default_rng(5)
+    base, bst = _joint_rows(5000, 0, np.zeros(3), np.zeros(3), [0, 0], rng)
+    stray, sst = _joint_rows(3, 1, _unit([0, 0, 1]), np.zeros(3), [0, 1], rng)
+    seg = discover_parts(np.concatenate([base, stray]), np.concatenate([bst, sst]), 2)
+    assert seg.parts == []
+
+
+def test_bad_input_raises():
+    with pytest.raises(ValueError, match="joint_map"):
+        discover_parts(np.zeros((5, 10)), np.zeros(5, int), 2)
+    with pytest.raises(ValueError, match="state"):
+        discover_parts(np.zeros((5, 11)), np.full(5, 2), 2)
