@@ -167,8 +167,8 @@ def normalize_to_first_camera(extrinsics, points, valid):
   Returns:
     (extrinsics' [N, 3, 4], points' [N, H, W, 3], rbar []): E_i' = E_i E_0⁻¹ with translations
     divided by r̄; points in camera-0 coordinates divided by r̄; r̄ = Σ_valid |X'| / (count + 1e-3)
-    (VGGT's formula), clamped to [1e-6, 1e6], so an empty mask gives r̄ = 1e-6·... -> the clamp
-    keeps everything finite. Invalid pixels are zeroed.
+    (VGGT's formula), clamped to [1e-6, 1e6]. An empty mask gives the clamp's lower bound and
+    finite (zero) points; invalid pixels are zeroed.
   """
   c2w0 = invert_extrinsics(extrinsics[0])
   ext = compose_extrinsics(extrinsics, c2w0[None])
