@@ -1,1 +1,19 @@
-"""splat."""
+"""Differentiable 3D Gaussian rasterizer (gsplat "classic" semantics) in pure JAX.
+
+Public API:
+  render(...) -> RenderResult            one camera, tiled, custom VJP
+  render_views(...) -> RenderResult [C]  many cameras of one Gaussian set in one call
+  render_dense(...) -> RenderResult      dense reference twin (every Gaussian x every pixel)
+  render_retry(...) -> RenderResult      host-side: re-run with larger buckets on overflow
+  plan_buckets(n_pairs, max_tile_count)  host-side bucket policy (powers of two)
+Building blocks: projection.project_gaussians, sh.sh_basis / sh_to_color, tiles.bin_instances,
+composite.composite.
+"""
+
+from artsplat_jax.splat.dense import render_dense
+from artsplat_jax.splat.render import (DEFAULT_MAX_ALPHA, RenderResult, bucket, plan_buckets,
+                                       render, render_retry, render_views)
+from artsplat_jax.splat.sh import sh_basis, sh_to_color
+
+__all__ = ["DEFAULT_MAX_ALPHA", "RenderResult", "bucket", "plan_buckets", "render",
+           "render_dense", "render_retry", "render_views", "sh_basis", "sh_to_color"]
