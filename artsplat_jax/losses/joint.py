@@ -1,0 +1,55 @@
+"""L_joint (paper Eq. 5): per-pixel supervision of the 11-channel joint map.
+
+  L_joint = CE(type) + |a − a*|_1 + d_perp(p, p*; a*) + H(θ, θ*) + H(d, d*)
+
+Each term is a masked mean over its own pixel set (static shapes, 0 when the set is empty):
+  - CE on the type logits (channels 0–2) over all foreground pixels;
+  - L1 on the axis (3–5, summed over xyz) over moving pixels (revolute or prismatic). Static
+    pixels have GT axis 0 and a unit-normalized prediction can never reach it, so the paper's
+    "per-pixel" axis term is read as applying where an axis exists;
+  - d_perp of the pivot (6–8) from the GT axis line over revolute pixels (a prismatic joint's
+    pivot does not affect its motion; inference clusters prismatic parts on the axis alone);
+  - Huber on θ (9) over revolute pixels and on d (10) over prismatic pixels (paper).
+Pixel sets come from the GT one-hot type channels of `batch["joint_map"]` and `batch["mask"]`.
+"""
+
+import jax
+import jax.numpy as jnp
+
+from artsplat_jax.geometry import perpendicular_distance
+from artsplat_jax.losses._masked import field, huber, masked_mean
+
+
+def joint_loss(preds, batch, cfg):
+  """Joint-map loss of one example.
+
+  Args:
+    preds: `joint_map` [S, V, H, W, 11] (0–2 logits, 3–5 unit axis, 6–8 pivot, 9 θ rad, 10 d),
+      canonical normalized frame.
+    batch: `joint_map` [S, V, H, W, 11] (GT, type one-hot), `mask` [S, V, H, W] bool.
+    cfg: `huber_delta_theta`, `huber_delta_d`.
+
+  Returns:
+    dict: joint_type, joint_axis, joint_pivot, joint_theta, joint_d, joint (their sum).
+  """
+  pred = field(preds, "joint_map").astype(jnp.float32)
+  gt, fg = batch["joint_map"], batch["mask"]
+  if pred.shape != gt.shape or pred.shape[-1] != 11 or fg.shape != gt.shape[:-1]:
+    raise ValueError(f"joint_loss: pred {pred.shape}, GT {gt.shape} must be [S,V,H,W,11] and "
+                     f"mask {fg.shape} [S,V,H,W]")
+  onehot = gt[..., 0:3]
+  rev = fg & (onehot[..., 1] > 0.5)
+  pri = fg & (onehot[..., 2] > 0.5)
+  ce = -jnp.sum(onehot * jax.nn.log_softmax(pred[..., 0:3], axis=-1), axis=-1)
+  axis_l1 = jnp.sum(jnp.abs(pred[..., 3:6] - gt[..., 3:6]), axis=-1)
+  dperp = perpendicular_distance(pred[..., 6:9], gt[..., 6:9], gt[..., 3:6])
+  out = dict(
+      joint_type=masked_mean(ce, fg),
+      joint_axis=masked_mean(axis_l1, rev | pri),
+      joint_pivot=masked_mean(dperp, rev),
+      joint_theta=masked_mean(huber(pred[..., 9] - gt[..., 9], cfg.huber_delta_theta), rev),
+      joint_d=masked_mean(huber(pred[..., 10] - gt[..., 10], cfg.huber_delta_d), pri),
+  )
+  out["joint"] = sum(out[k] for k in ("joint_type", "joint_axis", "joint_pivot", "joint_theta",
+                                      "joint_d"))
+  return out

@@ -1,0 +1,55 @@
+"""L_pose: VGGT's camera loss on the 9-number pose encoding, over every camera-head iteration.
+
+Follows VGGT's released training code (`training/loss.py`, `camera_loss`) rather than its
+paper, which says smooth-L1: the code's comment reports that plain L1 trained more stably.
+  per iteration t of T:  L_T = mean |ΔT| (each element clamped to <= 100),
+                         L_R = mean |Δq|  (xyzw, GT standardized to w >= 0),
+                         L_FL = mean |ΔFoV| (fov_h, fov_w in radians);
+  weights 0.6^(T-1-t) (the last iteration gets 1); the weighted sum is divided by T;
+  L_pose = w_T L_T + w_R L_R + w_FL L_FL  (VGGT: 1, 1, 0.5).
+The loss is zeroed for an example whose first frame (state 0, view 0) has <= 100 valid GT
+pixels (VGGT's per-sequence gate). The paper's λ_p = 3 multiplies the result outside.
+
+Difference from VGGT: VGGT averages over the *valid* sequences of a batch; we compute per
+example and the trainer averages over all examples, so a gated example contributes 0.
+"""
+
+import jax.numpy as jnp
+
+from artsplat_jax.geometry import extri_intri_to_pose_encoding
+from artsplat_jax.losses._masked import field
+
+
+def pose_loss(preds, batch, cfg):
+  """Camera loss of one example.
+
+  Args:
+    preds: Predictions (or dict) with `pose_enc_list` [T, S, V, 9] (VGGT layout, xyzw quaternion).
+    batch: dict with `extrinsics` [S, V, 3, 4] (canonical normalized w2c), `intrinsics`
+      [S, V, 3, 3] (pixels), `images` [S, V, H, W, 3] (for H, W), `mask` [S, V, H, W].
+    cfg: ConfigDict with `weight_T`, `weight_R`, `weight_FL`, `stage_decay`, `min_valid_pixels`.
+
+  Returns:
+    dict: pose_T, pose_R, pose_FL (stage-weighted, unweighted by w_*), pose (their weighted sum).
+  """
+  enc = field(preds, "pose_enc_list")
+  images = batch["images"]
+  if enc.ndim != 4 or enc.shape[-1] != 9:
+    raise ValueError(f"pose_loss: pose_enc_list must be [T,S,V,9], got {enc.shape}")
+  h, w = images.shape[-3], images.shape[-2]
+  gt = extri_intri_to_pose_encoding(batch["extrinsics"], batch["intrinsics"], h, w)
+  if gt.shape != enc.shape[1:]:
+    raise ValueError(f"pose_loss: GT encoding {gt.shape} vs predicted {enc.shape[1:]}")
+  n_stages = enc.shape[0]
+  decay = jnp.asarray(cfg.stage_decay, enc.dtype) ** jnp.arange(n_stages - 1, -1, -1)
+  diff = jnp.abs(enc.astype(jnp.float32) - gt[None])
+  l_t = jnp.mean(jnp.minimum(diff[..., 0:3], 100.0), axis=(1, 2, 3))
+  l_r = jnp.mean(diff[..., 3:7], axis=(1, 2, 3))
+  l_fl = jnp.mean(diff[..., 7:9], axis=(1, 2, 3))
+  valid = jnp.sum(batch["mask"][0, 0]) > cfg.min_valid_pixels
+  def stages(x):
+    return jnp.where(valid, jnp.sum(decay * x) / n_stages, 0.0)
+  out = dict(pose_T=stages(l_t), pose_R=stages(l_r), pose_FL=stages(l_fl))
+  out["pose"] = (cfg.weight_T * out["pose_T"] + cfg.weight_R * out["pose_R"]
+                 + cfg.weight_FL * out["pose_FL"])
+  return out

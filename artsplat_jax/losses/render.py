@@ -1,0 +1,74 @@
+"""L_rgb (paper Eq. 8): render the articulated Gaussians and compare with the input images.
+
+  L_rgb = MSE + λ_lpips · LPIPS(VGG16),  λ_lpips = 0.1 (paper).
+
+Stage 2 (DESIGN decision 4, AnySplat §7.7): for every state s*, all S·V·H·W per-pixel Gaussians
+are moved to s* by GT part labels (`train.articulate.gaussians_to_state`) and rendered at the V
+input views of s* with the *predicted* cameras; the renders are compared with the V input images
+of s*. The intrinsics get VGGT's integer-pixel convention converted to the rasterizer's
+pixel-centre one (`geometry.vggt_to_pixel_center_K`), since the means were unprojected with it.
+"""
+
+import jax.numpy as jnp
+
+from artsplat_jax.geometry import to_homogeneous, vggt_to_pixel_center_K
+from artsplat_jax.losses._masked import field
+from artsplat_jax.losses.lpips import lpips
+
+
+def rgb_loss(rendered, target, cfg, lpips_params=None):
+  """MSE + lpips_weight · LPIPS between rendered and target images.
+
+  rendered, target: [N, H, W, 3] in [0, 1]. cfg: `lpips_weight`. lpips_params: from
+  `lpips.load_params` (required when lpips_weight > 0).
+  Returns dict: rgb_mse, rgb_lpips, rgb.
+  """
+  if rendered.shape != target.shape:
+    raise ValueError(f"rgb_loss: rendered {rendered.shape} vs target {target.shape}")
+  mse = jnp.mean((rendered.astype(jnp.float32) - target) ** 2)
+  if cfg.lpips_weight > 0:
+    if lpips_params is None:
+      raise ValueError("rgb_loss: lpips_weight > 0 but no LPIPS parameters were given")
+    lp = jnp.mean(lpips(lpips_params, rendered.astype(jnp.float32), target))
+  else:
+    lp = jnp.zeros((), jnp.float32)
+  return dict(rgb_mse=mse, rgb_lpips=lp, rgb=mse + cfg.lpips_weight * lp)
+
+
+def render_states(preds, batch, cfg):
+  """Render every state's input views from the Gaussians of all states moved to that state.
+
+  preds: `gaussians` (means/quats/scales/opacities/sh with leading [S, V, H, W]), `joint_map`,
+  `extrinsics` [S, V, 3, 4], `intrinsics` [S, V, 3, 3]. batch: `part`, `mask`, `joint_type`,
+  `images`. cfg: `background` (3 floats), `gaussian_stride` (int; 1 = every pixel's Gaussian).
+  Returns [S, V, H, W, 3] rendered colours.
+  """
+  from artsplat_jax.splat import render_views  # the rasterizer is only needed in stage 2
+  from artsplat_jax.train.articulate import gaussians_to_state
+
+  g = field(preds, "gaussians")
+  jmap = field(preds, "joint_map")
+  extri, intri = field(preds, "extrinsics"), field(preds, "intrinsics")
+  n_states, _, h, w = batch["images"].shape[:4]
+  st = int(cfg.gaussian_stride)
+  sub = lambda x: x[:, :, ::st, ::st]
+  bg = jnp.asarray(tuple(cfg.background), jnp.float32)
+  out = []
+  for s in range(n_states):
+    means, quats = gaussians_to_state(g.means, g.quats, jmap, batch["part"], batch["mask"],
+                                      batch["joint_type"], s)
+    flat = lambda x, tail: sub(x).reshape((-1,) + tail)
+    res = render_views(flat(means, (3,)), flat(quats, (4,)), flat(g.scales, (3,)),
+                       sub(g.opacities).reshape(-1), flat(g.sh, g.sh.shape[-2:]),
+                       to_homogeneous(extri[s]), vggt_to_pixel_center_K(intri[s]), h, w,
+                       background=bg)
+    out.append(res.color)
+  return jnp.stack(out)
+
+
+def render_loss(preds, batch, cfg, lpips_params=None):
+  """Stage-2 rendering loss of one example. Returns dict: rgb_mse, rgb_lpips, rgb."""
+  rendered = render_states(preds, batch, cfg)
+  h, w = rendered.shape[-3:-1]
+  return rgb_loss(rendered.reshape(-1, h, w, 3), batch["images"].reshape(-1, h, w, 3), cfg,
+                  lpips_params)
