@@ -1,0 +1,67 @@
+"""Render a Reconstruction (at any articulation state) from any cameras with our rasterizer."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from artsplat_jax.infer.articulate import articulate_to
+from artsplat_jax.infer.reconstruction import Reconstruction
+
+__all__ = ["render_gaussians", "render_state"]
+
+
+def render_gaussians(gaussians: dict, extrinsics: np.ndarray, intrinsics: np.ndarray,
+                     height: int, width: int, background=(1.0, 1.0, 1.0),
+                     batch: int = 4) -> dict:
+    """Render Gaussians from C cameras.
+
+    Args:
+      gaussians: dict(means [N,3], quats [N,4] wxyz, scales [N,3], opacities [N], sh [N,K,3]).
+      extrinsics: [C,3,4] world-to-camera (OpenCV). intrinsics: [C,3,3] pixels, pixel centres at
+        +0.5 (rasterizer convention).
+      background: RGB in [0,1] (white by default, as the evaluation protocol).
+      batch: cameras per rasterizer call (bounds memory).
+    Returns:
+      dict(color [C,H,W,3] clipped to [0,1], alpha [C,H,W], depth [C,H,W] (expected z, 0 where
+      alpha < 1e-6)) as numpy float32.
+    """
+    from artsplat_jax import splat  # imported lazily: the rasterizer is heavy to import
+
+    ext = np.asarray(extrinsics, np.float32).reshape(-1, 3, 4)
+    Ks = np.asarray(intrinsics, np.float32).reshape(-1, 3, 3)
+    c = ext.shape[0]
+    view = np.tile(np.eye(4, dtype=np.float32), (c, 1, 1))
+    view[:, :3, :] = ext
+    n = int(np.asarray(gaussians["means"]).shape[0])
+    if n == 0:
+        bg = np.broadcast_to(np.asarray(background, np.float32), (c, height, width, 3))
+        z = np.zeros((c, height, width), np.float32)
+        return dict(color=bg.copy(), alpha=z, depth=z.copy())
+    args = [np.asarray(gaussians[k], np.float32)
+            for k in ("means", "quats", "scales", "opacities", "sh")]
+    colors, alphas, depths = [], [], []
+    for s in range(0, c, batch):
+        out = splat.render_retry(*args, view[s:s + batch], Ks[s:s + batch], height, width,
+                                 np.asarray(background, np.float32))
+        a = np.asarray(out.alpha)
+        colors.append(np.clip(np.asarray(out.color), 0.0, 1.0))
+        alphas.append(a)
+        depths.append(np.where(a > 1e-6, np.asarray(out.expected_depth), 0.0))
+    return dict(color=np.concatenate(colors).astype(np.float32),
+                alpha=np.concatenate(alphas).astype(np.float32),
+                depth=np.concatenate(depths).astype(np.float32))
+
+
+def render_state(recon: Reconstruction, target, extrinsics, intrinsics, height=None, width=None,
+                 background=(1.0, 1.0, 1.0), parts=None) -> dict:
+    """Articulate `recon` to `target` (see `articulate_to`) and render it.
+
+    parts: optional iterable of part ids (0 = base) to keep; others are muted (opacity 0 is
+    dropped entirely), e.g. for per-part depth in TSDF meshing.
+    """
+    g = articulate_to(recon, target)
+    if parts is not None:
+        keep = np.isin(recon.part, np.asarray(list(parts)))
+        g = {k: v[keep] for k, v in g.items()}
+    return render_gaussians(g, extrinsics, intrinsics, height or recon.height,
+                            width or recon.width, background)
