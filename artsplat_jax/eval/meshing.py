@@ -109,7 +109,7 @@ def density_mesh(
         scale). opacities: [N] weights (default 1).
       voxel: grid spacing (world units); default from scales, at most `max_resolution` voxels
         along the longest side.
-      level: iso-level as a fraction of a single fully opaque voxel's blurred peak.
+      level: iso-level as a fraction of the blurred peak of a fully opaque one-voxel sheet.
     Returns:
       trimesh.Trimesh (empty if fewer than 4 Gaussians).
     """
@@ -132,7 +132,11 @@ def density_mesh(
     grid = np.minimum(grid, 1.0)  # occupancy, not a count: dense regions are not "thicker"
     sigma = 1.0
     blurred = scipy.ndimage.gaussian_filter(grid, sigma)
-    peak = scipy.ndimage.gaussian_filter(np.pad(np.ones((1, 1, 1)), 4), sigma).max()
+    # Reference level: the blurred peak of a one-voxel-thick opaque sheet (surfaces are what
+    # Gaussians from depth maps sample), so the shell sits about one voxel off the surface.
+    slab = np.zeros((9, 9, 9))
+    slab[4] = 1.0
+    peak = scipy.ndimage.gaussian_filter(slab, sigma, mode="nearest")[4, 4, 4]
     mesh = _marching_cubes(blurred, level * peak, lo + 0.5 * voxel, voxel)
     return mesh
 
