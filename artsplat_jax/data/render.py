@@ -1,0 +1,170 @@
+"""Ground-truth renderer: RGB, depth and part labels by ray casting (embreex, single hit).
+
+Frames: a `RenderScene` lives in the *normalized* object frame: the object frame translated so
+the closed-state (s = 0) bounding-box centre is the origin and scaled so that box's largest side
+is `EXTENT` (= 1). Cameras (OpenCV w2c [3, 4], K [3, 3] pixels) are given in that frame; rays go
+through pixel centres (j + 0.5, i + 0.5), the rasterizer's convention.
+
+Shading: texture (nearest texel, wrapped uv) or material colour, times ambient + Lambert from two
+fixed world lights (view-independent, so the same surface point looks the same from every view),
+on a white background.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from embreex import rtcore_scene as rtcs
+from embreex.mesh_construction import TriangleMesh
+
+from artsplat_jax.data.assets import ArticulatedObject
+from artsplat_jax.data.cameras import pixel_rays
+
+EXTENT = 1.0
+_LIGHTS = np.array([[0.45, -0.6, 0.66], [-0.6, 0.3, 0.4]])
+_LIGHTS = _LIGHTS / np.linalg.norm(_LIGHTS, axis=-1, keepdims=True)
+_LIGHT_W = np.array([0.55, 0.25])
+_AMBIENT = 0.35
+
+
+def normalization(obj: ArticulatedObject) -> tuple[np.ndarray, float]:
+  """(center [3], scale): normalized = (object - center) * scale; closed-state bbox -> EXTENT."""
+  b = obj.bounds_at(np.zeros(len(obj.joints)))
+  ext = float(np.max(b[1] - b[0]))
+  if not np.isfinite(ext) or ext <= 0:
+    raise ValueError(f"normalization: object {obj.name} has a degenerate bounding box {b.tolist()}")
+  return (b[0] + b[1]) / 2, EXTENT / ext
+
+
+@dataclasses.dataclass
+class RenderScene:
+  """Triangles of one articulation state in the normalized frame, ready for ray casting.
+
+  tris [F, 3, 3] float32, face_part [F] int32, face_piece [F] int32, face_uv [F, 3, 2] float32,
+  normals [F, 3] unit; pieces: the object's pieces (colour / texture per face_piece).
+  """
+  tris: np.ndarray
+  face_part: np.ndarray
+  face_piece: np.ndarray
+  face_uv: np.ndarray
+  normals: np.ndarray
+  pieces: list
+  s: np.ndarray
+  center: np.ndarray
+  scale: float
+  _embree: object = None
+
+  @property
+  def embree(self):
+    if self._embree is None:
+      self._embree = rtcs.EmbreeScene()
+      TriangleMesh(self._embree, self.tris)
+    return self._embree
+
+  def __getstate__(self):  # embree scenes do not pickle; rebuild lazily
+    d = dict(self.__dict__)
+    d["_embree"] = None
+    return d
+
+
+def build_scene(obj: ArticulatedObject, s, center=None, scale=None) -> RenderScene:
+  """RenderScene of obj at normalized joint values s [J]; center/scale default to
+  `normalization(obj)` (pass (0, 1) to render in the raw object frame)."""
+  if center is None or scale is None:
+    c, sc = normalization(obj)
+    center = c if center is None else center
+    scale = sc if scale is None else scale
+  center = np.asarray(center, np.float64)
+  verts = obj.piece_vertices_at(s)
+  tris, fpart, fpiece, fuv = [], [], [], []
+  for k, (p, v) in enumerate(zip(obj.pieces, verts)):
+    vn = (v - center) * scale
+    tris.append(vn[p.faces])
+    fpart.append(np.full(len(p.faces), p.part, np.int32))
+    fpiece.append(np.full(len(p.faces), k, np.int32))
+    fuv.append(p.uv[p.faces] if p.uv is not None else np.zeros((len(p.faces), 3, 2)))
+  tris = np.concatenate(tris).astype(np.float32)
+  e1 = tris[:, 1].astype(np.float64) - tris[:, 0]
+  e2 = tris[:, 2].astype(np.float64) - tris[:, 0]
+  n = np.cross(e1, e2)
+  nn = np.linalg.norm(n, axis=-1, keepdims=True)
+  n = np.where(nn > 0, n / np.maximum(nn, 1e-30), 0.0)
+  return RenderScene(tris=tris, face_part=np.concatenate(fpart), face_piece=np.concatenate(fpiece),
+                     face_uv=np.concatenate(fuv).astype(np.float32), normals=n, pieces=obj.pieces,
+                     s=np.asarray(s, np.float64), center=center, scale=float(scale))
+
+
+def _shade(scene: RenderScene, prim, u, v, dirs):
+  """Colours [n, 3] float32 of hits (prim [n], barycentrics u, v [n], ray dirs [n, 3])."""
+  base = np.empty((len(prim), 3), np.float32)
+  piece = scene.face_piece[prim]
+  for k in np.unique(piece):
+    m = piece == k
+    p = scene.pieces[k]
+    if p.texture is not None:
+      w0 = (1 - u[m] - v[m])[:, None]
+      uvs = scene.face_uv[prim[m]]
+      uv = w0 * uvs[:, 0] + u[m, None] * uvs[:, 1] + v[m, None] * uvs[:, 2]
+      h, w = p.texture.shape[:2]
+      col = np.floor(np.mod(uv[:, 0], 1.0) * w).astype(np.int64) % w
+      row = np.floor((1.0 - np.mod(uv[:, 1], 1.0)) * h).astype(np.int64) % h
+      base[m] = p.texture[row, col]
+    elif p.face_colors is not None:
+      fidx = prim[m] - np.flatnonzero(scene.face_piece == k)[0]
+      base[m] = p.face_colors[fidx]
+    else:
+      base[m] = p.color
+  n = scene.normals[prim]
+  # Face the normal toward the viewer so winding does not matter; lights fixed in the world.
+  n = n * np.where(np.sum(n * dirs, -1, keepdims=True) > 0, -1.0, 1.0)
+  lam = np.clip(n @ _LIGHTS.T, 0.0, None) @ _LIGHT_W
+  return np.clip(base * (_AMBIENT + lam)[:, None], 0.0, 1.0).astype(np.float32)
+
+
+def render_frame(obj_or_scene, s, extri, K, H: int, W: int) -> dict:
+  """Render one frame.
+
+  Args:
+    obj_or_scene: ArticulatedObject (a scene at s in its normalized frame is built) or a
+      RenderScene (then s is ignored; pass None).
+    s: [J] normalized joint values in [0, 1].
+    extri: [3, 4] world-to-camera (OpenCV) in the normalized frame; K: [3, 3] pixels.
+    H, W: image size.
+  Returns:
+    dict(rgb [H, W, 3] float32 in [0, 1] (white background), depth [H, W] float32 camera z in
+    normalized units (0 on background), part [H, W] int32 (-1 background, 0 base, k part k)).
+  """
+  H, W = int(H), int(W)
+  if H <= 0 or W <= 0:
+    raise ValueError(f"render_frame: image size must be positive, got {H}x{W}")
+  extri = np.asarray(extri, np.float64)
+  K = np.asarray(K, np.float64)
+  if extri.shape != (3, 4) or K.shape != (3, 3):
+    raise ValueError(f"render_frame: extri must be [3, 4] and K [3, 3], got {extri.shape}, {K.shape}")
+  if not (np.all(np.isfinite(extri)) and np.all(np.isfinite(K)) and K[0, 0] > 0 and K[1, 1] > 0):
+    raise ValueError("render_frame: non-finite camera or non-positive focal length")
+  scene = obj_or_scene if isinstance(obj_or_scene, RenderScene) else build_scene(obj_or_scene, s)
+  origin, dirs, zscale = pixel_rays(extri, K, H, W)
+  o32 = np.broadcast_to(origin.astype(np.float32), dirs.shape).copy()
+  hit = scene.embree.run(o32, dirs.astype(np.float32), output=1)
+  prim = hit["primID"].astype(np.int64)
+  ok = prim >= 0
+  rgb = np.ones((H * W, 3), np.float32)
+  depth = np.zeros(H * W, np.float32)
+  part = np.full(H * W, -1, np.int32)
+  if ok.any():
+    p = prim[ok]
+    rgb[ok] = _shade(scene, p, hit["u"][ok].astype(np.float64), hit["v"][ok].astype(np.float64),
+                     dirs[ok])
+    depth[ok] = hit["tfar"][ok] * zscale[ok]
+    part[ok] = scene.face_part[p]
+  return dict(rgb=rgb.reshape(H, W, 3), depth=depth.reshape(H, W), part=part.reshape(H, W))
+
+
+def render_views(obj_or_scene, s, extris, Ks, H, W) -> dict:
+  """render_frame over views: extris [V, 3, 4], Ks [V, 3, 3] (or [3, 3]) -> dict of [V, ...]."""
+  scene = obj_or_scene if isinstance(obj_or_scene, RenderScene) else build_scene(obj_or_scene, s)
+  Ks = np.broadcast_to(np.asarray(Ks), (len(extris), 3, 3))
+  outs = [render_frame(scene, None, e, k, H, W) for e, k in zip(extris, Ks)]
+  return {key: np.stack([o[key] for o in outs]) for key in outs[0]}
