@@ -114,3 +114,48 @@ def test_bad_input_raises():
         discover_parts(np.zeros((5, 10)), np.zeros(5, int), 2)
     with pytest.raises(ValueError, match="state"):
         discover_parts(np.zeros((5, 11)), np.full(5, 2), 2)
+
+
+def _rot(axis, ang):
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(ang) * k + (1 - np.cos(ang)) * k @ k
+
+
+@pytest.mark.parametrize("equal_in_a", [False, True])
+def test_parts_sharing_one_axis_are_split_by_their_motion(equal_in_a):
+    """A column of two touching drawers (same axis) and two stacked doors on one hinge line."""
+    rng = np.random.default_rng(6)
+    n = 700
+    rows, sts, pos, truth = [], [], [], []
+    a_pri = np.array([0.0, 0.0, -1.0])
+    a_rev = np.array([0.0, 1.0, 0.0])
+    hinge = np.array([0.3, 0.0, 2.0])
+    d_vals = {1: (0.05, 0.3), 2: (0.05 if equal_in_a else 0.15, 0.1)}
+    t_vals = {3: (0.0, 1.2), 4: (0.6, 0.2)}
+    for s in range(2):
+        for k in (1, 2):  # drawers: fronts at y in [0, .1] and [.1, .2] (touching), x in [-.3, 0]
+            u = rng.uniform(size=(n, 2))
+            p = np.stack([-0.3 + 0.3 * u[:, 0], 0.1 * (k - 1) + 0.1 * u[:, 1], np.full(n, 2.0)],
+                         -1) + d_vals[k][s] * a_pri
+            jm = np.zeros((n, 11))
+            jm[:, 2], jm[:, 3:6], jm[:, 10] = 5, a_pri, d_vals[k][s]
+            rows.append(jm), sts.append(np.full(n, s)), pos.append(p), truth.append(np.full(n, k))
+        for k in (3, 4):  # doors on one hinge line, y in [-.4,-.2] and [-.2, 0] (touching)
+            u = rng.uniform(size=(n, 2))
+            p = np.stack([0.3 + 0.3 * u[:, 0], -0.4 + 0.2 * (k - 3) + 0.2 * u[:, 1],
+                          np.full(n, 2.0)], -1)
+            p = (p - hinge) @ _rot(a_rev, t_vals[k][s]).T + hinge
+            jm = np.zeros((n, 11))
+            jm[:, 1], jm[:, 3:6], jm[:, 6:9], jm[:, 9] = 5, a_rev, [0.3, 0, 2.0], t_vals[k][s]
+            rows.append(jm), sts.append(np.full(n, s)), pos.append(p), truth.append(np.full(n, k))
+    jm, st, pos, truth = map(np.concatenate, (rows, sts, pos, truth))
+    seg = discover_parts(jm, st, 2, positions=pos)
+    assert len(seg.parts) == 4
+    for part in seg.parts:
+        members = truth[seg.labels == part.index]
+        k = np.bincount(members).argmax()
+        assert (members == k).mean() > 0.98
+        expect = d_vals[k] if k <= 2 else t_vals[k]
+        np.testing.assert_allclose(part.values, expect, atol=0.01)
+    # Without positions the paper's plain clustering merges each shared axis into one part.
+    assert len(discover_parts(jm, st, 2).parts) == 2

@@ -37,6 +37,11 @@ class PartConfig:
     min_part_fraction / min_part_size: smaller parts are dissolved into the base.
     merge_angle_deg / merge_distance: clusters whose part-level joints agree this well are one
       part (HDBSCAN may split one part into density modes).
+    split_gap_rad / split_gap: parts sharing one axis line (stacked doors, a column of drawers)
+      are split where, within one state, the sorted joint values jump by more than this.
+    split_eps / split_overlap: two such value groups of different states are the same part if
+      at least `split_overlap` of one's points lie within `split_eps` of the other's once both
+      are moved to the closed configuration.
     small_rotation_deg / small_translation: observed motion below these gets a warning.
     seed: subsample seed (deterministic results).
     """
@@ -49,6 +54,10 @@ class PartConfig:
     min_part_size: int = 20
     merge_angle_deg: float = 5.0
     merge_distance: float = 0.05
+    split_gap_rad: float = 0.05
+    split_gap: float = 0.02
+    split_eps: float = 0.02
+    split_overlap: float = 0.3
     small_rotation_deg: float = 10.0
     small_translation: float = 0.05
     seed: int = 0
@@ -180,6 +189,97 @@ def _fit_part(jm, w, st, jtype, num_states):
     return axis, pivot, values, axis_spread, pivot_spread
 
 
+def _closed_positions(pos, jm, jtype, axis, pivot):
+    """Positions moved to the closed configuration (value 0) with the part-level joint."""
+    if jtype == PRISMATIC:
+        return pos - jm[:, 10:11] * axis
+    ang = -jm[:, 9]
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    r = pos - pivot
+    kr, kkr = r @ k.T, r @ (k @ k).T
+    return r + np.sin(ang)[:, None] * kr + (1 - np.cos(ang))[:, None] * kkr + pivot
+
+
+def _value_groups(v, gap, min_size):
+    """1D split of values at gaps > gap; groups smaller than min_size join their neighbour."""
+    order = np.argsort(v)
+    cuts = np.flatnonzero(np.diff(v[order]) > gap) + 1
+    bounds = [0, *cuts.tolist(), v.size]
+    groups = [order[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
+    merged = []
+    for g in groups:
+        if merged and (g.size < min_size or merged[-1].size < min_size):
+            merged[-1] = np.concatenate([merged[-1], g])
+        else:
+            merged.append(g)
+    return merged
+
+
+def _split_by_motion(mem, jm, st, pos, jtype, num_states, cfg, min_size, rng):
+    """Split one joint cluster into parts that share the joint line but move differently.
+
+    Within each state, Gaussians of different parts have different joint values (1D gaps).
+    Value groups of different states are linked when they overlap in the closed configuration;
+    a linked component with several groups in one state is split around those groups (another
+    state may have had equal values for them).
+    """
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    chan = 9 if jtype == REVOLUTE else 10
+    gap = cfg.split_gap_rad if jtype == REVOLUTE else cfg.split_gap
+    w = np.ones(mem.size)
+    axis, pivot, _, _, _ = _fit_part(jm[mem], w, st[mem], jtype, num_states)
+    closed = _closed_positions(pos[mem], jm[mem], jtype, axis, pivot)
+    nodes = []  # (state, local indices into mem)
+    for s in range(num_states):
+        loc = np.flatnonzero(st[mem] == s)
+        if loc.size:
+            nodes += [(s, loc[g]) for g in _value_groups(jm[mem][loc, chan], gap, min_size)]
+    if len(nodes) <= 1:
+        return [mem]
+    trees, samples = [], []
+    for _, loc in nodes:
+        sub = loc if loc.size <= 2000 else rng.choice(loc, 2000, replace=False)
+        trees.append(cKDTree(closed[sub]))
+        samples.append(closed[sub])
+    n = len(nodes)
+    adj = np.zeros((n, n), bool)
+    for i in range(n):
+        for j in range(n):
+            if i != j and nodes[i][0] != nodes[j][0]:
+                d = trees[j].query(samples[i], k=1, distance_upper_bound=cfg.split_eps)[0]
+                if np.isfinite(d).mean() >= cfg.split_overlap:
+                    adj[i, j] = adj[j, i] = True
+    ncomp, comp = connected_components(adj, directed=False)
+    out = []
+    for c in range(ncomp):
+        ids = np.flatnonzero(comp == c)
+        per_state = np.bincount([nodes[i][0] for i in ids], minlength=num_states)
+        if per_state.max() <= 1:
+            out.append(mem[np.concatenate([nodes[i][1] for i in ids])])
+            continue
+        # Seeds: the groups of the state that separates this component the most.
+        s_best = int(per_state.argmax())
+        seeds = [i for i in ids if nodes[i][0] == s_best]
+        seed_tree_pts = np.concatenate([samples[i] for i in seeds])
+        seed_lab = np.concatenate([np.full(len(samples[i]), k) for k, i in enumerate(seeds)])
+        tree = cKDTree(seed_tree_pts)
+        allloc = np.concatenate([nodes[i][1] for i in ids])
+        lab = np.empty(allloc.size, np.int64)
+        # The seed state's own Gaussians keep their value group.
+        off = 0
+        for i in ids:
+            loc = nodes[i][1]
+            if nodes[i][0] == s_best:
+                lab[off:off + loc.size] = seeds.index(i)
+            else:
+                lab[off:off + loc.size] = seed_lab[tree.query(closed[loc], k=1)[1]]
+            off += loc.size
+        out += [mem[allloc[lab == k]] for k in range(len(seeds))]
+    return out
+
+
 def _same_joint(a, b, jtype, cfg) -> bool:
     cos = float(np.clip(a[0] @ b[0], -1, 1))
     if np.degrees(np.arccos(cos)) > cfg.merge_angle_deg:
@@ -197,6 +297,7 @@ def discover_parts(
     num_states: int,
     weights: np.ndarray | None = None,
     config: PartConfig = PartConfig(),
+    positions: np.ndarray | None = None,
 ) -> PartSegmentation:
     """Group Gaussians into a static base and movable parts, and fit one joint per part.
 
@@ -206,6 +307,8 @@ def discover_parts(
       num_states: S >= 1.
       weights: [M] non-negative averaging weights for part-level means (e.g. opacity); default 1.
       config: PartConfig.
+      positions: [M, 3] Gaussian centres (canonical frame). If given, parts that share a joint
+        line/axis but move by different amounts (stacked doors, drawers in a column) are split.
     Returns:
       PartSegmentation with parts ordered by joint type then support (largest first). If nothing
       moves, `parts` is empty and `message` says so.
@@ -222,6 +325,11 @@ def discover_parts(
     w = np.ones(m) if weights is None else np.asarray(weights, np.float64)
     if w.shape != (m,) or (w < 0).any():
         raise ValueError(f"discover_parts: weights must be [M={m}] and >= 0")
+    if positions is not None:
+        positions = np.asarray(positions, np.float64)
+        if positions.shape != (m, 3):
+            raise ValueError(f"discover_parts: positions must be [M={m}, 3], got "
+                             f"{positions.shape}")
     w = np.where(w > 0, w, 1e-6)  # a zero-opacity part still gets defined means
 
     rng = np.random.default_rng(config.seed)
@@ -257,7 +365,9 @@ def discover_parts(
             if mem.size < min_size:
                 continue
             prob = sum(p * n for p, n in g["probs"]) / sum(n for _, n in g["probs"])
-            groups.append((mem, prob))
+            pieces = [mem] if positions is None else _split_by_motion(
+                mem, joint_map, state, positions, t, num_states, config, min_size, rng)
+            groups += [(piece, prob) for piece in pieces if piece.size >= min_size]
         groups.sort(key=lambda g: -g[0].size)
         for mem, prob in groups:
             parts.append(_make_part(len(parts) + 1, t, mem, prob, joint_map, w, state,

@@ -169,7 +169,8 @@ def postprocess(
         opacities = gfeat[:, 7]
         sh = gfeat[:, 8:].reshape(-1, k, 3)
     t3 = time.perf_counter()
-    seg = discover_parts(m_jm, m_state, s_, weights=opacities, config=config.parts)
+    seg = discover_parts(m_jm, m_state, s_, weights=opacities, config=config.parts,
+                         positions=m_pts)
     t4 = time.perf_counter()
     return Reconstruction(
         means=m_pts.astype(np.float32), quats=quats, scales=scales, opacities=opacities, sh=sh,
