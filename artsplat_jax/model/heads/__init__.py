@@ -1,1 +1,2 @@
-"""model/heads."""
+"""Heads consuming the aggregator's frame‖global tokens: camera, DPT (depth/point), Gaussian,
+joint."""

@@ -1,0 +1,250 @@
+"""The ArtSplat network and its functional API: `init`, `apply`, `Predictions`, `param_groups`.
+
+images [S, V, H, W, 3] in [0, 1] -> aggregator (state tokens) -> camera / depth / (point) /
+Gaussian heads -> CSA -> joint head (FiLM, point-map injection) -> `Predictions`.
+Frames are flattened state-major (n = s·V + v); frame 0 (state 0, view 0) is the reference
+camera, so the predicted world is camera 0's frame in VGGT's normalized scale.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Optional, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import nnx, struct
+
+from artsplat_jax.geometry import pose_encoding_to_extri_intri, unproject_depth
+from artsplat_jax.model.aggregator import Aggregator
+from artsplat_jax.model.config import ModelConfig
+from artsplat_jax.model.csa import CrossStateAttention
+from artsplat_jax.model.heads.camera import CameraHead
+from artsplat_jax.model.heads.dpt import activate_depth, activate_points, dpt_head_from_cfg
+from artsplat_jax.model.heads.gaussian import GaussianHead, activate_gaussians
+from artsplat_jax.model.heads.joint import JointHead
+from artsplat_jax.model.layers import NumpyRngs
+
+
+@struct.dataclass
+class Gaussians:
+  """Per-pixel activated Gaussians, leading [S, V, H, W]. quats wxyz; scales are std devs in
+  normalized world units; sh [.., K, 3] with K = (deg+1)² (AnySplat's sh_mask applied)."""
+  means: jnp.ndarray
+  quats: jnp.ndarray
+  scales: jnp.ndarray
+  opacities: jnp.ndarray
+  sh: jnp.ndarray
+
+
+@struct.dataclass
+class Predictions:
+  """Outputs of `apply`, leading [S, V] (see docs/INTERFACES.md).
+
+  pose_enc [S,V,9] VGGT layout (t, quat xyzw, fov_h, fov_w); pose_enc_list [T,S,V,9];
+  extrinsics [S,V,3,4] w2c (canonical = camera 0); intrinsics [S,V,3,3] pixels;
+  depth, depth_conf [S,V,H,W]; points [S,V,H,W,3] = unproject(depth, predicted cameras);
+  gaussians_raw [S,V,H,W,83]; merge_conf [S,V,H,W] (raw logit); gaussians (activated);
+  joint_map [S,V,H,W,11]. Optional (None unless enabled): world_points / world_points_conf
+  from VGGT's point head; aggregator layer outputs `tokens` [L,S,V,P,2C] with
+  `return_tokens=True`.
+  """
+  pose_enc: jnp.ndarray
+  pose_enc_list: jnp.ndarray
+  extrinsics: jnp.ndarray
+  intrinsics: jnp.ndarray
+  depth: jnp.ndarray
+  depth_conf: jnp.ndarray
+  points: jnp.ndarray
+  gaussians_raw: Optional[jnp.ndarray]
+  merge_conf: Optional[jnp.ndarray]
+  gaussians: Optional[Gaussians]
+  joint_map: Optional[jnp.ndarray]
+  world_points: Optional[jnp.ndarray] = None
+  world_points_conf: Optional[jnp.ndarray] = None
+  tokens: Optional[jnp.ndarray] = None
+
+
+class ArtSplat(nnx.Module):
+  """All parameters of the model; sub-module names = checkpoint prefixes (aggregator,
+  camera_head, depth_head, point_head, gaussian_param_head) plus ArtSplat's csa, joint_head."""
+
+  def __init__(self, cfg: ModelConfig, *, rngs: nnx.Rngs):
+    self.cfg = cfg
+    self.aggregator = Aggregator(cfg, rngs=rngs)
+    self.camera_head = CameraHead(dim_in=cfg.token_dim, trunk_depth=cfg.camera_trunk_depth,
+                                  num_heads=cfg.camera_num_heads, mlp_ratio=cfg.mlp_ratio,
+                                  init_values=cfg.init_values, rngs=rngs, dtype=cfg.head_dtype,
+                                  param_dtype=cfg.param_dtype, remat=cfg.remat)
+    self.depth_head = dpt_head_from_cfg(cfg, 2, cfg.depth_head_features_2, rngs)
+    self.point_head = (dpt_head_from_cfg(cfg, 4, cfg.depth_head_features_2, rngs)
+                       if cfg.use_point_head else None)
+    self.gaussian_param_head = GaussianHead(cfg, rngs=rngs) if cfg.use_gaussian_head else None
+    self.csa = (CrossStateAttention(cfg.token_dim, cfg.csa_num_heads, mlp_ratio=cfg.csa_mlp_ratio,
+                                    rngs=rngs, dtype=cfg.head_dtype, param_dtype=cfg.param_dtype)
+                if cfg.use_csa else None)
+    self.joint_head = JointHead(cfg, rngs=rngs) if cfg.use_joint_head else None
+
+  def __call__(self, images, return_tokens: bool = False) -> Predictions:
+    cfg = self.cfg
+    S, V, H, W, _ = images.shape
+    N = S * V
+    flat = images.reshape(N, H, W, 3).astype(jnp.float32)
+    tokens = self.aggregator(flat, num_states=S)                    # L × [N, P, 2C]
+    ps = cfg.num_special_tokens
+
+    enc_list = self.camera_head(tokens[-1][:, 0], cfg.camera_iterations)   # [T, N, 9]
+    extri, intri = pose_encoding_to_extri_intri(enc_list[-1], H, W)
+    depth, depth_conf = activate_depth(self.depth_head(tokens, ps, H, W))
+    points = unproject_depth(depth, extri, intri)                   # [N, H, W, 3]
+
+    def sv(x):
+      return None if x is None else x.reshape((S, V) + x.shape[1:])
+
+    wp = wpc = None
+    if self.point_head is not None:
+      wp, wpc = activate_points(self.point_head(tokens, ps, H, W))
+
+    g_raw = merge = gauss = None
+    if self.gaussian_param_head is not None:
+      raw = self.gaussian_param_head(tokens, flat, ps).astype(jnp.float32)
+      g_raw, merge = raw[..., :cfg.raw_gs_dim], raw[..., cfg.raw_gs_dim]
+      act = activate_gaussians(g_raw, cfg.sh_degree)
+      gauss = Gaussians(means=sv(points), quats=sv(act["quats"]), scales=sv(act["scales"]),
+                        opacities=sv(act["opacities"]), sh=sv(act["sh"]))
+
+    joint = None
+    if self.joint_head is not None:
+      c_inv = c_var = None
+      if cfg.use_state_tokens and cfg.joint_head_mode == "dual":
+        last = tokens[-1].reshape(S, V, -1, tokens[-1].shape[-1])
+        z = jnp.mean(last[:, :, 1], axis=1)                         # [S, 2C] state-token outputs
+        if self.csa is not None:
+          z = self.csa(z, last[:, :, ps:].reshape(S, -1, last.shape[-1]))
+        c_inv = jnp.broadcast_to(jnp.mean(z, axis=0), (N, z.shape[-1]))
+        c_var = jnp.repeat(z, V, axis=0)                            # frame n -> state n // V
+      jp = jax.lax.stop_gradient(points) if cfg.joint_points_stop_grad else points
+      joint = sv(self.joint_head(tokens, jp, ps, c_inv, c_var))
+
+    return Predictions(
+        pose_enc=sv(enc_list[-1]),
+        pose_enc_list=enc_list.reshape((enc_list.shape[0], S, V, 9)),
+        extrinsics=sv(extri), intrinsics=sv(intri), depth=sv(depth), depth_conf=sv(depth_conf),
+        points=sv(points), gaussians_raw=sv(g_raw), merge_conf=sv(merge), gaussians=gauss,
+        joint_map=joint, world_points=sv(wp), world_points_conf=sv(wpc),
+        tokens=(jnp.stack(tokens).reshape((len(tokens), S, V) + tokens[0].shape[1:])
+                if return_tokens else None))
+
+
+# ------------------------------------------------------------------ functional API
+def _build_state(cfg: ModelConfig, key, holder: Optional[dict] = None):
+  graphdef, state = nnx.split(ArtSplat(cfg, rngs=nnx.Rngs(params=key)))
+  if holder is not None:
+    holder["graphdef"] = graphdef
+  return state
+
+
+def abstract_init(cfg: ModelConfig):
+  """(graphdef, params as jax.ShapeDtypeStruct) without allocating: for full-size shape checks."""
+  holder = {}
+  shapes = jax.eval_shape(lambda k: _build_state(cfg, k, holder), jax.random.key(0))
+  return holder["graphdef"], shapes
+
+
+def init(cfg: ModelConfig, seed: int = 0):
+  """Build the model with PRNG seed `seed` -> (graphdef, params) as `nnx.split` (an nnx.State
+  pytree, leaves in cfg.param_dtype). Initial values are drawn with numpy (see NumpyRngs)."""
+  return nnx.split(ArtSplat(cfg, rngs=NumpyRngs(seed)))
+
+
+def validate_images(images, cfg: Optional[ModelConfig] = None, *, check_values: bool = True):
+  """Check an image batch; raise ValueError saying what is wrong. Returns a [S,V,H,W,3] array.
+
+  Accepts an array [S, V, H, W, 3] or a sequence of per-state arrays [V, H, W, 3] (which must
+  all have the same V). Checks: 5 dims, 3 channels, H and W multiples of 14 (cfg.patch_size),
+  S >= 2, S <= cfg.max_states with state tokens, and (for concrete arrays) finite pixels.
+  """
+  patch = cfg.patch_size if cfg is not None else 14
+  if isinstance(images, (list, tuple)):
+    views = [np.shape(x)[0] if np.ndim(x) >= 1 else None for x in images]
+    if len(set(views)) > 1:
+      raise ValueError(f"images: unequal views per state {views}; every state needs the same V")
+    images = jnp.stack([jnp.asarray(x) for x in images])
+  shape = tuple(np.shape(images))
+  if len(shape) != 5:
+    raise ValueError(f"images: expected [S, V, H, W, 3], got shape {shape}")
+  S, V, H, W, C = shape
+  if C != 3:
+    raise ValueError(f"images: expected 3 (RGB) channels in the last axis, got {C} (shape {shape})")
+  if H % patch or W % patch:
+    raise ValueError(f"images: H={H} and W={W} must be multiples of {patch}")
+  if S < 2:
+    raise ValueError(f"images: need S >= 2 articulation states, got S={S}")
+  if V < 1:
+    raise ValueError("images: need at least one view per state")
+  if cfg is not None and cfg.use_state_tokens and S > cfg.max_states:
+    raise ValueError(f"images: S={S} states exceed cfg.max_states={cfg.max_states}")
+  if check_values and not isinstance(images, jax.core.Tracer):
+    if not bool(np.all(np.isfinite(np.asarray(images)))):
+      raise ValueError("images: non-finite pixel values (NaN or inf)")
+  return images
+
+
+def apply(graphdef, params, images, *, return_tokens: bool = False) -> Predictions:
+  """Pure forward: images [S, V, H, W, 3] float in [0, 1] -> `Predictions` (jit/vmap-able).
+
+  Shape checks raise ValueError at trace time; the finiteness check runs only on concrete
+  (non-traced) inputs — call `validate_images` before jit to check values.
+  """
+  model = nnx.merge(graphdef, params)
+  images = validate_images(images, model.cfg)
+  return model(images, return_tokens=return_tokens)
+
+
+# ------------------------------------------------------------------ parameter groups
+def param_path(path) -> str:
+  """A jax key path of a params leaf -> 'aggregator/frame_blocks/0/attn/qkv/weight'."""
+  parts = []
+  for k in path:
+    for attr in ("key", "idx", "name"):
+      if hasattr(k, attr):
+        v = getattr(k, attr)
+        break
+    if v == "value":
+      continue
+    parts.append(str(v))
+  return "/".join(parts)
+
+
+def group_of(path: str, cfg: ModelConfig) -> str:
+  """The one group whose rule matches `path`; ValueError if none or several match."""
+  hits = [g for g, rx in cfg.group_rules if re.search(rx, path)]
+  if len(hits) != 1:
+    raise ValueError(f"param_groups: parameter {path!r} matches groups {hits} (need exactly 1)")
+  return hits[0]
+
+
+def param_groups(params, cfg: ModelConfig):
+  """Pytree like `params` whose leaves are group names (cfg.group_rules, one group per leaf)."""
+  return jax.tree_util.tree_map_with_path(lambda p, _: group_of(param_path(p), cfg), params)
+
+
+def trainable_mask(params, cfg: ModelConfig):
+  """Pytree of bools: True where the leaf's group is in cfg.trainable_groups."""
+  groups = set(cfg.trainable_groups)
+  return jax.tree.map(lambda g: g in groups, param_groups(params, cfg))
+
+
+def count_by_group(params, cfg: ModelConfig) -> dict:
+  """{group: number of scalars} over params (arrays or ShapeDtypeStructs)."""
+  out = {}
+  for path, leaf in jax.tree_util.tree_flatten_with_path(params)[0]:
+    g = group_of(param_path(path), cfg)
+    out[g] = out.get(g, 0) + int(np.prod(leaf.shape))
+  return out
+
+
+def flat_params(params) -> dict:
+  """{'/'-joined path: leaf} of a params pytree."""
+  return {param_path(p): v for p, v in jax.tree_util.tree_flatten_with_path(params)[0]}

@@ -1,0 +1,120 @@
+"""Convolutions and resizes for the DPT heads and patch embeds, channels-last (NHWC).
+
+Layouts: Conv2d `weight` [kh, kw, in, out] (HWIO; PyTorch stores [out, in, kh, kw]);
+ConvTranspose2d (kernel = stride, no padding, the only kind VGGT uses) `weight` [in, kh, kw, out]
+(PyTorch [in, out, kh, kw]). The weight converter does the transposes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import nnx
+
+from artsplat_jax.model.layers import as_dtype, const, uniform
+
+
+def _torch_uniform(key, shape, fan_in, dtype):
+  # PyTorch's default Conv init (kaiming-uniform, a = sqrt(5)) reduces to U(±1/sqrt(fan_in)).
+  return uniform(key, shape, 1.0 / math.sqrt(fan_in), dtype)
+
+
+class Conv2d(nnx.Module):
+  """2D convolution, symmetric zero padding as PyTorch. x [N, H, W, in] -> [N, H', W', out]."""
+
+  def __init__(self, in_ch: int, out_ch: int, kernel: int, *, rngs: nnx.Rngs, stride: int = 1,
+               padding: int = 0, bias: bool = True, dtype="float32", param_dtype="float32",
+               zero_init: bool = False):
+    pdt = as_dtype(param_dtype)
+    fan_in = in_ch * kernel * kernel
+    shape = (kernel, kernel, in_ch, out_ch)
+    self.weight = nnx.Param(const(shape, 0.0, pdt) if zero_init
+                            else _torch_uniform(rngs.params(), shape, fan_in, pdt))
+    self.bias = (nnx.Param(const((out_ch,), 0.0, pdt) if zero_init
+                           else _torch_uniform(rngs.params(), (out_ch,), fan_in, pdt))
+                 if bias else None)
+    self.kernel, self.stride, self.padding = kernel, stride, padding
+    self.dtype = as_dtype(dtype)
+
+  def __call__(self, x):
+    dt = self.dtype
+    w = self.weight[...].astype(dt)
+    x = x.astype(dt)
+    if self.kernel == self.stride and self.padding == 0:
+      # Non-overlapping patches (patch embed): an exact reshape + matmul, cheaper than conv.
+      N, H, W, C = x.shape
+      k = self.kernel
+      h, ww = H // k, W // k
+      x = x[:, : h * k, : ww * k].reshape(N, h, k, ww, k, C)
+      y = jnp.einsum("nhiwjc,ijco->nhwo", x, w)
+    elif self.kernel == 1 and self.stride == 1:
+      y = jnp.einsum("nhwc,co->nhwo", x, w[0, 0])
+    else:
+      p = self.padding
+      y = jax.lax.conv_general_dilated(
+          x, w, window_strides=(self.stride, self.stride), padding=((p, p), (p, p)),
+          dimension_numbers=("NHWC", "HWIO", "NHWC"))
+    if self.bias is not None:
+      y = y + self.bias[...].astype(dt)
+    return y
+
+
+class ConvTranspose2d(nnx.Module):
+  """Transposed conv with kernel = stride, no padding: per-pixel linear map + depth-to-space.
+
+  Output pixel (k·y + i, k·x + j, o) = Σ_c x[y, x, c] W[c, i, j, o] + b[o] (no kernel flip to get
+  wrong). x [N, h, w, in] -> [N, k·h, k·w, out].
+  """
+
+  def __init__(self, in_ch: int, out_ch: int, kernel: int, *, rngs: nnx.Rngs,
+               dtype="float32", param_dtype="float32"):
+    pdt = as_dtype(param_dtype)
+    # PyTorch computes ConvTranspose fan_in from weight.size(1) * k * k = out * k * k.
+    fan_in = out_ch * kernel * kernel
+    self.weight = nnx.Param(_torch_uniform(rngs.params(), (in_ch, kernel, kernel, out_ch),
+                                           fan_in, pdt))
+    self.bias = nnx.Param(_torch_uniform(rngs.params(), (out_ch,), fan_in, pdt))
+    self.kernel = kernel
+    self.dtype = as_dtype(dtype)
+
+  def __call__(self, x):
+    dt = self.dtype
+    N, h, w, _ = x.shape
+    k = self.kernel
+    y = jnp.einsum("nyxc,cijo->nyixjo", x.astype(dt), self.weight[...].astype(dt))
+    y = y.reshape(N, h * k, w * k, -1)
+    return y + self.bias[...].astype(dt)
+
+
+def _align_corners_matrix(n_in: int, n_out: int) -> np.ndarray:
+  """[n_out, n_in] linear-interpolation weights with align_corners=True (PyTorch semantics)."""
+  m = np.zeros((n_out, n_in), np.float64)
+  scale = (n_in - 1) / (n_out - 1) if n_out > 1 else 0.0
+  for i in range(n_out):
+    src = scale * i
+    i0 = min(int(math.floor(src)), n_in - 1)
+    i1 = min(i0 + 1, n_in - 1)
+    lam = src - i0
+    m[i, i0] += 1.0 - lam
+    m[i, i1] += lam
+  return m
+
+
+def resize_bilinear_align_corners(x, size):
+  """Bilinear resize with align_corners=True (jax.image.resize uses half-pixel centres instead).
+
+  x [N, H, W, C] -> [N, size[0], size[1], C]. Separable; weights are numpy constants, so it is
+  jit/grad/vmap-safe and exact for identity sizes.
+  """
+  H, W = x.shape[1], x.shape[2]
+  oh, ow = int(size[0]), int(size[1])
+  if (oh, ow) == (H, W):
+    return x
+  mh = jnp.asarray(_align_corners_matrix(H, oh), jnp.float32)
+  mw = jnp.asarray(_align_corners_matrix(W, ow), jnp.float32)
+  dt = x.dtype
+  y = jnp.einsum("oh,nhwc->nowc", mh.astype(dt), x)
+  return jnp.einsum("pw,nowc->nopc", mw.astype(dt), y)
