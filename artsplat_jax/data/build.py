@@ -1,0 +1,239 @@
+"""Dataset builder CLI: objects (procedural and/or PartNet-Mobility) -> rendered frame records.
+
+    python -m artsplat_jax.data.build --out /work/data_cache/proc112 --size 112 \
+        --train 300 --val 20 --test 40 --workers 2
+
+Splits are by object. train/val objects get the training layout (App. A: `--states` states x
+`--views` views, default 16 x 48); test objects the evaluation layout (App. C: 2 states x
+(4 input + 12 target) views). Resume: objects already complete under out/objects/ are skipped.
+A broken object is skipped and listed in out/errors.json with its error; the build goes on.
+The manifest lists only complete objects. Everything is deterministic in --seed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import multiprocessing as mp
+import sys
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from artsplat_jax.data import cameras, render, states, store
+from artsplat_jax.data.assets import load_object
+from artsplat_jax.data.procedural import CATEGORIES, generate_object
+
+TRAIN, EVAL = "train", "eval"
+NUM_EVAL_INPUT = 4
+
+
+def _rng(*keys) -> np.random.Generator:
+  """A generator seeded by a stable hash of keys (strings / ints), independent of process."""
+  h = hashlib.sha256("/".join(map(str, keys)).encode()).digest()
+  return np.random.default_rng(int.from_bytes(h[:8], "little"))
+
+
+def plan_object(obj, layout: str, seed, *, num_states=16, num_views=48, fov_range=(40.0, 55.0)):
+  """Articulation states and cameras of one object (world = normalized object frame).
+
+  Returns dict(states [S, J], extrinsics [S, V, 3, 4], intrinsics_fov (deg), center [3], scale,
+  radius): train layout S = num_states (stratified), V = num_views drawn from the 48-view layout
+  (all 48 by default); eval layout S = 2, V = 16 (4 input, then 12 target views).
+  """
+  rng = _rng("plan", obj.name, seed, layout)
+  J = len(obj.joints)
+  center, scale = render.normalization(obj)
+  if layout == TRAIN:
+    st = states.training_states(rng, J, num_states)
+  elif layout == EVAL:
+    st = states.eval_states(rng, J)
+  else:
+    raise ValueError(f"plan_object: layout must be {TRAIN!r} or {EVAL!r}, got {layout!r}")
+  fov = float(rng.uniform(*fov_range))
+  # Camera distance: the object's bounding sphere over all its states fits the view.
+  radius = max(float(np.linalg.norm((np.concatenate(obj.piece_vertices_at(s)) - center) * scale,
+                                    axis=-1).max()) for s in st)
+  dist = cameras.camera_distance(radius, fov)
+  ext = []
+  for _ in range(len(st)):  # cameras are jittered independently per state
+    if layout == TRAIN:
+      e, _, _ = cameras.training_cameras(rng, dist)
+      if num_views < len(e):
+        e = e[np.sort(rng.choice(len(e), num_views, replace=False))]
+    else:
+      e, _, _ = cameras.eval_cameras(rng, dist)
+    ext.append(e)
+  return dict(states=st, extrinsics=np.stack(ext), fov=fov, center=center, scale=scale,
+              radius=radius, distance=dist)
+
+
+def joint_meta(obj, plan) -> dict:
+  """Joints and per-state values in the normalized frame (JSON-ready)."""
+  c, sc = plan["center"], plan["scale"]
+  types = [int(j.type) for j in obj.joints]
+  vals = np.stack([obj.joint_values(s) for s in plan["states"]]) if obj.joints else np.zeros((len(plan["states"]), 0))
+  vals = vals * np.where(np.array(types) == 2, sc, 1.0)[None] if types else vals
+  return dict(joints=dict(names=[j.name for j in obj.joints], types=types,
+                          axes=[j.axis.tolist() for j in obj.joints],
+                          pivots=[((j.pivot - c) * sc).tolist() for j in obj.joints],
+                          lower=[j.lower for j in obj.joints], upper=[j.upper for j in obj.joints],
+                          child_links=[j.child_link for j in obj.joints]),
+              values=vals.tolist(), states=np.asarray(plan["states"]).tolist())
+
+
+def build_object(job: dict) -> dict:
+  """Build one object record (job from `make_jobs`). Returns dict(name, ok, error, seconds)."""
+  t0 = time.time()
+  root = Path(job["root"])
+  name = job["name"]
+  try:
+    if job["source"] == "procedural":
+      folder = root / "assets" / name
+      if not (folder / "mobility.urdf").is_file():
+        generate_object(job["category"], job["seed"], folder)
+      object_dir = str(Path("assets") / name)
+    else:
+      folder = Path(job["folder"])
+      object_dir = str(folder.resolve())
+    obj = load_object(folder)
+    if len(obj.joints) > job["max_joints"]:
+      raise ValueError(f"object {name}: {len(obj.joints)} joints > max_joints {job['max_joints']}")
+    H = W = job["size"]
+    plan = plan_object(obj, job["layout"], job["seed"], num_states=job["states"],
+                       num_views=job["views"])
+    K = cameras.intrinsics(H, W, plan["fov"])
+    S, V = plan["extrinsics"].shape[:2]
+    meta = dict(split=job["split"], layout=job["layout"], source=job["source"],
+                category=job.get("category"), seed=job["seed"], object_dir=object_dir, height=H,
+                width=W, fov=plan["fov"], center=plan["center"].tolist(), scale=plan["scale"],
+                radius=plan["radius"], camera_distance=plan["distance"],
+                num_input_views=NUM_EVAL_INPUT if job["layout"] == EVAL else V,
+                locked_joints=obj.locked, **joint_meta(obj, plan))
+    w = store.ObjectWriter(root, name, meta, plan["extrinsics"], np.broadcast_to(K, (S, V, 3, 3)))
+    for s in range(S):
+      scene = render.build_scene(obj, plan["states"][s], plan["center"], plan["scale"])
+      for v in range(V):
+        out = render.render_frame(scene, None, plan["extrinsics"][s, v], K, H, W)
+        w.add(s, v, out["rgb"], out["depth"], out["part"])
+    w.close()
+    return dict(name=name, ok=True, error=None, seconds=time.time() - t0)
+  except Exception as e:  # one broken object must not stop the build
+    return dict(name=name, ok=False, error=f"{type(e).__name__}: {e}",
+                trace=traceback.format_exc(limit=4), seconds=time.time() - t0)
+
+
+def make_jobs(args) -> list[dict]:
+  """The build's object list: procedural objects (balanced over categories) and PM folders."""
+  common = dict(root=str(args.out), size=args.size, states=args.states, views=args.views,
+                max_joints=args.max_joints)
+  jobs = []
+  cats = [c for c in (args.categories.split(",") if args.categories else CATEGORIES)]
+  for c in cats:
+    if c not in CATEGORIES:
+      raise ValueError(f"build: unknown category {c!r}; choose from {CATEGORIES}")
+  offset = 0
+  for split, n in (("train", args.train), ("val", args.val), ("test", args.test)):
+    for i in range(n):
+      gi = offset + i  # global index: disjoint seeds across splits
+      cat = cats[gi % len(cats)]
+      seed = args.seed * 1_000_003 + gi
+      jobs.append(dict(common, name=f"proc_{cat}_{seed:07d}", split=split, source="procedural",
+                       category=cat, seed=seed, layout=EVAL if split == "test" else TRAIN))
+    offset += n
+  if args.pm_root:
+    pm = Path(args.pm_root)
+    folders = sorted(p.parent for p in pm.glob("*/mobility.urdf"))
+    if not folders:
+      raise ValueError(f"build: no */mobility.urdf under --pm-root {pm}")
+    for f in folders:
+      u = int.from_bytes(hashlib.sha256(f"{args.seed}/{f.name}".encode()).digest()[:4], "little") / 2**32
+      split = "test" if u < args.pm_test_fraction else (
+          "val" if u < args.pm_test_fraction + args.pm_val_fraction else "train")
+      jobs.append(dict(common, name=f"pm_{f.name}", split=split, source="partnet_mobility",
+                       folder=str(f), category=None, seed=args.seed,
+                       layout=EVAL if split == "test" else TRAIN))
+  return jobs
+
+
+def parse_args(argv=None):
+  p = argparse.ArgumentParser(prog="artsplat data", description=__doc__.split("\n\n")[0])
+  p.add_argument("--out", required=True, type=Path, help="dataset root")
+  p.add_argument("--train", type=int, default=0, help="procedural train objects")
+  p.add_argument("--val", type=int, default=0, help="procedural val objects")
+  p.add_argument("--test", type=int, default=0, help="procedural test (eval-layout) objects")
+  p.add_argument("--pm-root", default=None, help="folder of PartNet-Mobility object folders")
+  p.add_argument("--pm-test-fraction", type=float, default=0.15)
+  p.add_argument("--pm-val-fraction", type=float, default=0.05)
+  p.add_argument("--categories", default=None, help="comma list (default: all)")
+  p.add_argument("--size", type=int, default=112, help="image height = width (multiple of 14)")
+  p.add_argument("--states", type=int, default=16, help="states per train-layout object")
+  p.add_argument("--views", type=int, default=48, help="views per state (<= 48)")
+  p.add_argument("--max-joints", type=int, default=7)
+  p.add_argument("--workers", type=int, default=max(1, mp.cpu_count()))
+  p.add_argument("--seed", type=int, default=0)
+  p.add_argument("--no-progress", action="store_true")
+  a = p.parse_args(argv)
+  if a.size <= 0 or a.size % 14:
+    p.error(f"--size must be a positive multiple of 14, got {a.size}")
+  if not 1 <= a.views <= 48:
+    p.error(f"--views must be in [1, 48], got {a.views}")
+  if a.states < 2:
+    p.error(f"--states must be >= 2, got {a.states}")
+  return a
+
+
+def main(argv=None) -> int:
+  """Build (or resume) a dataset; returns the number of failed objects (0 = success)."""
+  args = parse_args(argv)
+  root = args.out
+  (root / "objects").mkdir(parents=True, exist_ok=True)
+  jobs = make_jobs(args)
+  todo = [j for j in jobs if not store.is_complete(root, j["name"])]
+  print(f"[build] {len(jobs)} objects, {len(jobs) - len(todo)} already done, {len(todo)} to build "
+        f"-> {root}", flush=True)
+  errors = {}
+  ep = root / "errors.json"
+  if ep.is_file():
+    errors = {k: v for k, v in json.loads(ep.read_text()).items()
+              if k in {j["name"] for j in todo}}
+  bar = tqdm(total=len(todo), disable=args.no_progress, desc="objects", unit="obj")
+  def record(res):
+    if res["ok"]:
+      errors.pop(res["name"], None)
+    else:
+      errors[res["name"]] = dict(error=res["error"], trace=res.get("trace"))
+      tqdm.write(f"[build] FAILED {res['name']}: {res['error']}")
+    bar.update(1)
+    bar.set_postfix(failed=len(errors))
+  if args.workers <= 1:
+    for j in todo:
+      record(build_object(j))
+  else:
+    with mp.get_context("spawn").Pool(args.workers) as pool:
+      for res in pool.imap_unordered(build_object, todo):
+        record(res)
+        if len(errors) and bar.n % 20 == 0:
+          ep.write_text(json.dumps(errors, indent=1))
+  bar.close()
+  ep.write_text(json.dumps(errors, indent=1))
+  manifest = dict(version=store.VERSION, image_size=[args.size, args.size],
+                  splits={s: [] for s in ("train", "val", "test")}, objects={},
+                  config={k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()})
+  for j in jobs:
+    if store.is_complete(root, j["name"]):
+      manifest["splits"][j["split"]].append(j["name"])
+      manifest["objects"][j["name"]] = dict(split=j["split"], layout=j["layout"],
+                                            source=j["source"], category=j.get("category"))
+  store.write_manifest(root, manifest)
+  print(f"[build] done: " + ", ".join(f"{k} {len(v)}" for k, v in manifest["splits"].items())
+        + f"; {len(errors)} failed (see {ep})", flush=True)
+  return len(errors)
+
+
+if __name__ == "__main__":
+  sys.exit(1 if main() else 0)

@@ -1,0 +1,83 @@
+"""On-disk store and builder: encoding accuracy, single-frame access, resume, error report."""
+
+import json
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from artsplat_jax.data import build, cameras, render, store
+from artsplat_jax.data.assets import load_object
+from artsplat_jax.data.example import world_points
+
+FIX = Path(__file__).parent / "fixtures" / "partnet_mobility"
+
+
+def test_frame_roundtrip_accuracy():
+  rng = np.random.default_rng(0)
+  rgb = rng.random((28, 42, 3)).astype(np.float32)
+  depth = np.where(rng.random((28, 42)) < 0.5, 0.0, rng.uniform(1.5, 2.7, (28, 42))).astype(np.float32)
+  part = np.where(depth > 0, rng.integers(0, 7, (28, 42)), -1)
+  blobs, zr = store.encode_frame(rgb, depth, part)
+  out = store.decode_frame(blobs, zr, 28, 42)
+  assert out["rgb"].dtype == np.uint8 and np.abs(out["rgb"] / 255.0 - rgb).max() <= 0.5 / 255 + 1e-6
+  np.testing.assert_array_equal(out["depth"] > 0, depth > 0)
+  assert np.abs(out["depth"] - depth).max() <= (zr[1] - zr[0]) / 131068 + 1e-6
+  np.testing.assert_array_equal(out["part"], part)
+  with pytest.raises(ValueError, match="part labels"):
+    store.encode_frame(rgb, depth, part + 200)
+
+
+def _build(tmp_path, *extra):
+  argv = ["--out", str(tmp_path / "ds"), "--train", "2", "--val", "1", "--test", "1", "--size", "28",
+          "--states", "3", "--views", "5", "--workers", "1", "--no-progress", *extra]
+  return build.main(argv), tmp_path / "ds"
+
+
+def test_build_resume_and_single_frame_access(tmp_path, monkeypatch):
+  nfail, root = _build(tmp_path, "--pm-root", str(FIX))
+  assert nfail == 0
+  man = store.read_manifest(root)
+  assert [len(man["splits"][k]) for k in ("train", "val", "test")] in ([3, 1, 1], [2, 1, 2], [2, 2, 1])
+  name = man["splits"]["train"][0]
+  rec = store.ObjectRecord(root, name)
+  assert (rec.num_states, rec.num_views) == (3, 5)
+  test = store.ObjectRecord(root, [n for n in man["splits"]["test"] if n.startswith("proc")][0])
+  assert (test.num_states, test.num_views) == (2, 16) and test.meta["num_input_views"] == 4
+  # a stored frame equals a fresh render of the same plan (depth within the quantization step)
+  obj = load_object(rec.object_dir())
+  plan = build.plan_object(obj, "train", rec.meta["seed"], num_states=3, num_views=5)
+  K = cameras.intrinsics(28, 28, plan["fov"])
+  fresh = render.render_frame(obj, plan["states"][2], plan["extrinsics"][2, 4], K, 28, 28)
+  f = rec.read_frame(2, 4)
+  np.testing.assert_array_equal(f["part"], fresh["part"])
+  assert np.abs(f["depth"] - fresh["depth"]).max() < 2e-5
+  assert np.abs(f["rgb"] / 255.0 - fresh["rgb"]).max() <= 0.5 / 255 + 1e-6
+  np.testing.assert_allclose(rec.extrinsics[2, 4], plan["extrinsics"][2, 4])
+  # reading one frame touches only its own bytes (one pread of that frame's span)
+  sizes = []
+  orig = store.ObjectRecord._pread
+  monkeypatch.setattr(store.ObjectRecord, "_pread", lambda self, o, n: sizes.append(n) or orig(self, o, n))
+  rec.read_frames([0, 1], [[0, 3], [1, 2]])
+  assert len(sizes) == 4 and sum(sizes) < (rec.dir / "frames.bin").stat().st_size / 3
+  # records pickle (for grain workers) and still read
+  rec2 = pickle.loads(pickle.dumps(rec))
+  np.testing.assert_array_equal(rec2.read_frame(1, 1)["part"], rec.read_frame(1, 1)["part"])
+  # resume: nothing is rebuilt
+  mtime = (rec.dir / "frames.bin").stat().st_mtime_ns
+  assert _build(tmp_path, "--pm-root", str(FIX))[0] == 0
+  assert (rec.dir / "frames.bin").stat().st_mtime_ns == mtime
+
+
+def test_broken_object_is_reported_and_skipped(tmp_path):
+  pm = tmp_path / "pm"
+  (pm / "bad1").mkdir(parents=True)
+  (pm / "bad1" / "mobility.urdf").write_text("<robot name='x'><link name='base'>")
+  nfail, root = _build(tmp_path, "--pm-root", str(pm))
+  assert nfail == 1
+  err = json.loads((root / "errors.json").read_text())
+  assert list(err) == ["pm_bad1"] and "cannot parse" in err["pm_bad1"]["error"]
+  man = store.read_manifest(root)
+  assert sum(len(v) for v in man["splits"].values()) == 4
+  assert "pm_bad1" not in man["objects"]
