@@ -11,7 +11,7 @@ composite.composite.
 """
 
 from artsplat_jax.splat.dense import render_dense
-from artsplat_jax.splat.render import (DEFAULT_MAX_ALPHA, RenderResult, bucket, plan_buckets,
+from artsplat_jax.splat.api import (DEFAULT_MAX_ALPHA, RenderResult, bucket, plan_buckets,
                                        render, render_retry, render_views)
 from artsplat_jax.splat.sh import sh_basis, sh_to_color
 

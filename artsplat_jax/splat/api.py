@@ -178,7 +178,8 @@ def render_views(means, quats, scales, opacities, sh, viewmats, Ks, height: int,
     # Instance rows (camera-major) plus one zero sentinel column for padding slots.
     rows = jnp.concatenate([
         proj.means2d, proj.conics, proj.opacities[..., None], colors, proj.depths[..., None],
-    ], axis=-1).reshape(c * n, -1)
+    ], axis=-1)
+    rows = rows.reshape(c * n, rows.shape[-1])
     feats = jnp.concatenate([rows, jnp.zeros((1, rows.shape[1]), dtype)], 0).T  # [10, CN+1]
     ox, oy = _tile_origins(grid, c, dtype)
     cfg = CompositeConfig(max_alpha=float(max_alpha), chunk=int(chunk),

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 
 from artsplat_jax.splat.projection import ALPHA_THRESHOLD
 from artsplat_jax.splat.composite import TRANSMITTANCE_THRESHOLD
-from artsplat_jax.splat.render import (DEFAULT_MAX_ALPHA, RenderResult, _check_inputs, _finish,
+from artsplat_jax.splat.api import (DEFAULT_MAX_ALPHA, RenderResult, _check_inputs, _finish,
                                        _project_all)
 
 _BLOCK = 64  # Gaussians per rematerialised block of the scan (bounds autodiff memory)
