@@ -160,6 +160,20 @@ def make_jobs(args) -> list[dict]:
   return jobs
 
 
+def _write_manifest(root, jobs, args) -> dict:
+  """manifest.json listing the complete objects of each split (in job order)."""
+  manifest = dict(version=store.VERSION, image_size=[args.size, args.size],
+                  splits={s: [] for s in ("train", "val", "test")}, objects={},
+                  config={k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()})
+  for j in jobs:
+    if store.is_complete(root, j["name"]):
+      manifest["splits"][j["split"]].append(j["name"])
+      manifest["objects"][j["name"]] = dict(split=j["split"], layout=j["layout"],
+                                            source=j["source"], category=j.get("category"))
+  store.write_manifest(root, manifest)
+  return manifest
+
+
 def parse_args(argv=None):
   p = argparse.ArgumentParser(prog="artsplat data", description=__doc__.split("\n\n")[0])
   p.add_argument("--out", required=True, type=Path, help="dataset root")
@@ -194,6 +208,8 @@ def main(argv=None) -> int:
   (root / "objects").mkdir(parents=True, exist_ok=True)
   jobs = make_jobs(args)
   todo = [j for j in jobs if not store.is_complete(root, j["name"])]
+  # cheap eval-layout test objects first, then val, then train: a partial build is usable
+  todo.sort(key=lambda j: {"test": 0, "val": 1}.get(j["split"], 2))
   print(f"[build] {len(jobs)} objects, {len(jobs) - len(todo)} already done, {len(todo)} to build "
         f"-> {root}", flush=True)
   errors = {}
@@ -217,19 +233,12 @@ def main(argv=None) -> int:
     with mp.get_context("spawn").Pool(args.workers) as pool:
       for res in pool.imap_unordered(build_object, todo):
         record(res)
-        if len(errors) and bar.n % 20 == 0:
+        if bar.n % 20 == 0:  # partial results are usable while the build runs
           ep.write_text(json.dumps(errors, indent=1))
+          _write_manifest(root, jobs, args)
   bar.close()
   ep.write_text(json.dumps(errors, indent=1))
-  manifest = dict(version=store.VERSION, image_size=[args.size, args.size],
-                  splits={s: [] for s in ("train", "val", "test")}, objects={},
-                  config={k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()})
-  for j in jobs:
-    if store.is_complete(root, j["name"]):
-      manifest["splits"][j["split"]].append(j["name"])
-      manifest["objects"][j["name"]] = dict(split=j["split"], layout=j["layout"],
-                                            source=j["source"], category=j.get("category"))
-  store.write_manifest(root, manifest)
+  manifest = _write_manifest(root, jobs, args)
   print(f"[build] done: " + ", ".join(f"{k} {len(v)}" for k, v in manifest["splits"].items())
         + f"; {len(errors)} failed (see {ep})", flush=True)
   return len(errors)

@@ -84,14 +84,29 @@ def camera_distance(object_radius: float, fov_deg: float, margin: float = 1.05) 
   return float(margin * object_radius / np.sin(np.deg2rad(fov_deg) / 2))
 
 
+_RAY_CACHE = {}
+
+
+def _camera_rays(K, height, width):
+  """Unit camera-frame ray directions [H*W, 3] float64 through pixel centres and their z
+  component [H*W] (cached per (K, H, W): the same grid serves every view of a build)."""
+  key = (tuple(np.round(np.asarray(K, np.float64).reshape(-1), 9)), height, width)
+  if key not in _RAY_CACHE:
+    if len(_RAY_CACHE) > 16:
+      _RAY_CACHE.clear()
+    j, i = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
+    dc = np.stack([(j - K[0, 2]) / K[0, 0], (i - K[1, 2]) / K[1, 1], np.ones_like(j)], -1).reshape(-1, 3)
+    n = np.linalg.norm(dc, axis=-1)
+    _RAY_CACHE[key] = (dc / n[:, None], 1.0 / n)
+  return _RAY_CACHE[key]
+
+
 def pixel_rays(extri, K, height, width):
-  """Rays through pixel centres (j + 0.5, i + 0.5). -> (origin [3], dirs [H*W, 3] unit, world;
-  zscale [H*W] = camera z per unit of ray length)."""
+  """Rays through pixel centres (j + 0.5, i + 0.5). -> (origin [3] float64, dirs [H*W, 3]
+  float32 unit, world; zscale [H*W] float64 = camera z per unit of ray length)."""
   extri = np.asarray(extri, np.float64)
   K = np.asarray(K, np.float64)
   R, t = extri[:3, :3], extri[:3, 3]
-  j, i = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
-  dc = np.stack([(j - K[0, 2]) / K[0, 0], (i - K[1, 2]) / K[1, 1], np.ones_like(j)], -1).reshape(-1, 3)
-  n = np.linalg.norm(dc, axis=-1)
-  dw = (dc / n[:, None]) @ R  # R^T applied to row vectors
-  return -R.T @ t, dw, 1.0 / n
+  dc, zscale = _camera_rays(K, height, width)
+  dw = (dc @ R).astype(np.float32)  # R^T applied to row vectors
+  return -R.T @ t, dw, zscale

@@ -24,7 +24,8 @@ from artsplat_jax.data.cameras import pixel_rays
 EXTENT = 1.0
 _LIGHTS = np.array([[0.45, -0.6, 0.66], [-0.6, 0.3, 0.4]])
 _LIGHTS = _LIGHTS / np.linalg.norm(_LIGHTS, axis=-1, keepdims=True)
-_LIGHT_W = np.array([0.55, 0.25])
+_LIGHT_W = np.array([0.55, 0.25], np.float32)
+_LIGHTS_T = _LIGHTS.T.astype(np.float32)
 _AMBIENT = 0.35
 
 
@@ -41,15 +42,21 @@ def normalization(obj: ArticulatedObject) -> tuple[np.ndarray, float]:
 class RenderScene:
   """Triangles of one articulation state in the normalized frame, ready for ray casting.
 
-  tris [F, 3, 3] float32, face_part [F] int32, face_piece [F] int32, face_uv [F, 3, 2] float32,
-  normals [F, 3] unit; pieces: the object's pieces (colour / texture per face_piece).
+  tris [F, 3, 3] float32, face_part [F] int32, normals [F, 3] float32 unit; colour sources:
+  face_color [F, 3] float32 (untextured faces), face_tex [F] int32 (-1 = untextured, else a
+  texture id), face_uv [F, 3, 2] float32, and a flat texel pool tex_pool [T, 3] float32 with
+  per-texture tex_offset / tex_h / tex_w [n_tex] int64 (so shading is one vectorized gather).
   """
   tris: np.ndarray
   face_part: np.ndarray
-  face_piece: np.ndarray
-  face_uv: np.ndarray
   normals: np.ndarray
-  pieces: list
+  face_color: np.ndarray
+  face_tex: np.ndarray
+  face_uv: np.ndarray
+  tex_pool: np.ndarray
+  tex_offset: np.ndarray
+  tex_h: np.ndarray
+  tex_w: np.ndarray
   s: np.ndarray
   center: np.ndarray
   scale: float
@@ -77,49 +84,65 @@ def build_scene(obj: ArticulatedObject, s, center=None, scale=None) -> RenderSce
     scale = sc if scale is None else scale
   center = np.asarray(center, np.float64)
   verts = obj.piece_vertices_at(s)
-  tris, fpart, fpiece, fuv = [], [], [], []
-  for k, (p, v) in enumerate(zip(obj.pieces, verts)):
-    vn = (v - center) * scale
-    tris.append(vn[p.faces])
-    fpart.append(np.full(len(p.faces), p.part, np.int32))
-    fpiece.append(np.full(len(p.faces), k, np.int32))
-    fuv.append(p.uv[p.faces] if p.uv is not None else np.zeros((len(p.faces), 3, 2)))
+  tris, fpart, fuv, fcol, ftex = [], [], [], [], []
+  pool, offs, hs, ws, tex_id = [], [], [], [], {}
+  off = 0
+  for p, v in zip(obj.pieces, verts):
+    n = len(p.faces)
+    tris.append(((v - center) * scale)[p.faces])
+    fpart.append(np.full(n, p.part, np.int32))
+    if p.texture is not None:
+      key = id(p.texture)
+      if key not in tex_id:  # pieces of one material share their texture
+        tex_id[key] = len(offs)
+        h, w = p.texture.shape[:2]
+        pool.append(p.texture.reshape(-1, 3))
+        offs.append(off)
+        hs.append(h)
+        ws.append(w)
+        off += h * w
+      ftex.append(np.full(n, tex_id[key], np.int32))
+      fuv.append(p.uv[p.faces])
+      fcol.append(np.broadcast_to(p.color, (n, 3)))
+    else:
+      ftex.append(np.full(n, -1, np.int32))
+      fuv.append(np.zeros((n, 3, 2)))
+      fcol.append(p.face_colors if p.face_colors is not None else np.broadcast_to(p.color, (n, 3)))
   tris = np.concatenate(tris).astype(np.float32)
   e1 = tris[:, 1].astype(np.float64) - tris[:, 0]
   e2 = tris[:, 2].astype(np.float64) - tris[:, 0]
-  n = np.cross(e1, e2)
-  nn = np.linalg.norm(n, axis=-1, keepdims=True)
-  n = np.where(nn > 0, n / np.maximum(nn, 1e-30), 0.0)
-  return RenderScene(tris=tris, face_part=np.concatenate(fpart), face_piece=np.concatenate(fpiece),
-                     face_uv=np.concatenate(fuv).astype(np.float32), normals=n, pieces=obj.pieces,
-                     s=np.asarray(s, np.float64), center=center, scale=float(scale))
+  nrm = np.cross(e1, e2)
+  nn = np.linalg.norm(nrm, axis=-1, keepdims=True)
+  nrm = np.where(nn > 0, nrm / np.maximum(nn, 1e-30), 0.0)
+  return RenderScene(tris=tris, face_part=np.concatenate(fpart), normals=nrm.astype(np.float32),
+                     face_color=np.concatenate(fcol).astype(np.float32),
+                     face_tex=np.concatenate(ftex), face_uv=np.concatenate(fuv).astype(np.float32),
+                     tex_pool=(np.concatenate(pool).astype(np.float32) if pool else np.ones((1, 3), np.float32)),
+                     tex_offset=np.asarray(offs, np.int64), tex_h=np.asarray(hs, np.int64),
+                     tex_w=np.asarray(ws, np.int64), s=np.asarray(s, np.float64),
+                     center=center, scale=float(scale))
 
 
 def _shade(scene: RenderScene, prim, u, v, dirs):
-  """Colours [n, 3] float32 of hits (prim [n], barycentrics u, v [n], ray dirs [n, 3])."""
-  base = np.empty((len(prim), 3), np.float32)
-  piece = scene.face_piece[prim]
-  for k in np.unique(piece):
-    m = piece == k
-    p = scene.pieces[k]
-    if p.texture is not None:
-      w0 = (1 - u[m] - v[m])[:, None]
-      uvs = scene.face_uv[prim[m]]
-      uv = w0 * uvs[:, 0] + u[m, None] * uvs[:, 1] + v[m, None] * uvs[:, 2]
-      h, w = p.texture.shape[:2]
-      col = np.floor(np.mod(uv[:, 0], 1.0) * w).astype(np.int64) % w
-      row = np.floor((1.0 - np.mod(uv[:, 1], 1.0)) * h).astype(np.int64) % h
-      base[m] = p.texture[row, col]
-    elif p.face_colors is not None:
-      fidx = prim[m] - np.flatnonzero(scene.face_piece == k)[0]
-      base[m] = p.face_colors[fidx]
-    else:
-      base[m] = p.color
+  """Colours [n, 3] float32 of hits (prim [n], barycentrics u, v [n] float32, ray dirs [n, 3])."""
+  base = scene.face_color[prim]
+  tex = scene.face_tex[prim]
+  t = tex >= 0
+  if t.any():
+    pt, ut, vt, tt = prim[t], u[t, None], v[t, None], tex[t]
+    uvs = scene.face_uv[pt]
+    uv = (1 - ut - vt) * uvs[:, 0] + ut * uvs[:, 1] + vt * uvs[:, 2]
+    h, w = scene.tex_h[tt], scene.tex_w[tt]
+    col = np.floor((uv[:, 0] - np.floor(uv[:, 0])) * w).astype(np.int64)
+    row = np.floor((np.ceil(uv[:, 1]) - uv[:, 1]) * h).astype(np.int64)  # v up, rows down
+    col = np.minimum(col, w - 1)
+    row = np.minimum(row, h - 1)
+    base[t] = scene.tex_pool[scene.tex_offset[tt] + row * w + col]
   n = scene.normals[prim]
   # Face the normal toward the viewer so winding does not matter; lights fixed in the world.
-  n = n * np.where(np.sum(n * dirs, -1, keepdims=True) > 0, -1.0, 1.0)
-  lam = np.clip(n @ _LIGHTS.T, 0.0, None) @ _LIGHT_W
-  return np.clip(base * (_AMBIENT + lam)[:, None], 0.0, 1.0).astype(np.float32)
+  n = n * np.where(np.einsum("ij,ij->i", n, dirs) > 0, -1.0, 1.0).astype(np.float32)[:, None]
+  lam = np.maximum(n @ _LIGHTS_T, 0.0) @ _LIGHT_W
+  return np.minimum(base * (_AMBIENT + lam)[:, None], 1.0)
 
 
 def render_frame(obj_or_scene, s, extri, K, H: int, W: int) -> dict:
@@ -146,17 +169,17 @@ def render_frame(obj_or_scene, s, extri, K, H: int, W: int) -> dict:
     raise ValueError("render_frame: non-finite camera or non-positive focal length")
   scene = obj_or_scene if isinstance(obj_or_scene, RenderScene) else build_scene(obj_or_scene, s)
   origin, dirs, zscale = pixel_rays(extri, K, H, W)
-  o32 = np.broadcast_to(origin.astype(np.float32), dirs.shape).copy()
-  hit = scene.embree.run(o32, dirs.astype(np.float32), output=1)
-  prim = hit["primID"].astype(np.int64)
+  o32 = np.empty_like(dirs)
+  o32[:] = origin.astype(np.float32)
+  hit = scene.embree.run(o32, dirs, output=1)
+  prim = hit["primID"]
   ok = prim >= 0
   rgb = np.ones((H * W, 3), np.float32)
   depth = np.zeros(H * W, np.float32)
   part = np.full(H * W, -1, np.int32)
   if ok.any():
     p = prim[ok]
-    rgb[ok] = _shade(scene, p, hit["u"][ok].astype(np.float64), hit["v"][ok].astype(np.float64),
-                     dirs[ok])
+    rgb[ok] = _shade(scene, p, hit["u"][ok], hit["v"][ok], dirs[ok])
     depth[ok] = hit["tfar"][ok] * zscale[ok]
     part[ok] = scene.face_part[p]
   return dict(rgb=rgb.reshape(H, W, 3), depth=depth.reshape(H, W), part=part.reshape(H, W))

@@ -1,0 +1,263 @@
+"""grain input pipelines: stored datasets and the on-the-fly procedural source.
+
+An element is one object: S states of its stored ones and V views per state (App. A: S = 2 of 16,
+V = 4 of 48), assembled by `example.assemble_example` into the dict of docs/INTERFACES.md;
+batches stack B objects (leading [B]).
+
+Determinism: the object order comes from a seeded shuffle (reshuffled each epoch), and each
+element's states/views from grain's per-element RNG (seed + element index), so a pipeline is a
+pure function of its config; the iterator's `get_state()` / `set_state()` resume it exactly
+(also through `grain.checkpoint` with Orbax). Sharding: process i of n reads objects
+i, i + n, ... of the split (before shuffling), so hosts never overlap.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tempfile
+from pathlib import Path
+
+import grain
+import numpy as np
+
+from artsplat_jax.data import build, cameras, render, store
+from artsplat_jax.data import joint_map as jm
+from artsplat_jax.data.assets import load_object
+from artsplat_jax.data.example import assemble_example
+from artsplat_jax.data.procedural import CATEGORIES, generate_object
+
+
+@dataclasses.dataclass(frozen=True)
+class PipelineConfig:
+  """Config of `make_dataset` / `make_procedural_dataset`.
+
+  root: dataset root (built by `artsplat_jax.data.build`); split: train | val.
+  num_states (S) / num_views (V): sampled per example. batch_size: objects per batch (0 = no
+  batching: one example per element). num_epochs: None = repeat forever.
+  shard_index / shard_count: None = jax.process_index() / jax.process_count().
+  num_workers: grain worker processes (0 = in-process); read_threads: grain read threads.
+  """
+  root: str = ""
+  split: str = "train"
+  num_states: int = 2
+  num_views: int = 4
+  batch_size: int = 1
+  seed: int = 0
+  max_parts: int = jm.DEFAULT_MAX_PARTS
+  num_epochs: int | None = None
+  shuffle: bool = True
+  shard_index: int | None = None
+  shard_count: int | None = None
+  num_workers: int = 0
+  per_worker_buffer_size: int = 2
+  read_threads: int = 2
+  prefetch_buffer_size: int = 4
+  drop_remainder: bool = True
+  # on-the-fly source only
+  image_size: int = 112
+  categories: tuple = CATEGORIES
+  num_objects: int = 1_000_000
+
+
+class SampleStoredExample(grain.transforms.RandomMap):
+  """object index -> one example: S random states of its stored ones, V random views each."""
+
+  def __init__(self, root, names, num_states, num_views, max_parts):
+    self.root = str(root)
+    self.names = list(names)
+    self.S, self.V, self.max_parts = num_states, num_views, max_parts
+    self._records = {}
+
+  def record(self, index) -> store.ObjectRecord:
+    name = self.names[index]
+    if name not in self._records:
+      self._records[name] = store.ObjectRecord(self.root, name)
+    return self._records[name]
+
+  def random_map(self, index, rng: np.random.Generator):
+    rec = self.record(int(index))
+    if rec.num_states < self.S or rec.num_views < self.V:
+      raise ValueError(f"{rec.name}: has {rec.num_states} states x {rec.num_views} views, "
+                       f"cannot sample S={self.S}, V={self.V}")
+    st = rng.choice(rec.num_states, self.S, replace=False)
+    views = np.stack([rng.choice(rec.num_views, self.V, replace=False) for _ in st])
+    return stored_example(rec, st, views, self.max_parts, object_index=int(index))
+
+  def __getstate__(self):
+    d = dict(self.__dict__)
+    d["_records"] = {}
+    return d
+
+
+def stored_example(rec: store.ObjectRecord, states, views, max_parts=jm.DEFAULT_MAX_PARTS,
+                   object_index=0, targets=None) -> dict:
+  """Example from stored frames states [S] x views [S, V] (+ optional target views [S, T])."""
+  f = rec.read_frames(states, views)
+  types, axes, pivots, values, s = rec.joints()
+  tg = None
+  if targets is not None:
+    t = rec.read_frames(states, targets)
+    tg = dict(rgb=t["rgb"], depth=t["depth"], part=t["part"], extri=t["extrinsics"],
+              K=t["intrinsics"])
+  return assemble_example(f["rgb"], f["depth"], f["part"], f["extrinsics"], f["intrinsics"], types,
+                          axes, pivots, values[states], s[states], max_parts=max_parts,
+                          object_index=object_index, targets=tg)
+
+
+def _shard(cfg):
+  if cfg.shard_index is None or cfg.shard_count is None:
+    import jax
+    return jax.process_index(), jax.process_count()
+  if not 0 <= cfg.shard_index < cfg.shard_count:
+    raise ValueError(f"PipelineConfig: shard_index {cfg.shard_index} not in [0, {cfg.shard_count})")
+  return cfg.shard_index, cfg.shard_count
+
+
+def _finish(ds: grain.MapDataset, cfg, transform) -> grain.IterDataset:
+  i, n = _shard(cfg)
+  ds = ds[i::n]
+  if len(ds) == 0:
+    raise ValueError(f"pipeline: shard {i}/{n} of split {cfg.split!r} is empty")
+  if cfg.shuffle:
+    ds = ds.shuffle(seed=cfg.seed)
+  ds = ds.repeat(cfg.num_epochs)
+  ds = ds.random_map(transform, seed=cfg.seed)
+  if cfg.batch_size:
+    ds = ds.batch(cfg.batch_size, drop_remainder=cfg.drop_remainder)
+  it = ds.to_iter_dataset(grain.ReadOptions(num_threads=cfg.read_threads,
+                                            prefetch_buffer_size=cfg.prefetch_buffer_size))
+  if cfg.num_workers > 0:
+    it = it.mp_prefetch(grain.MultiprocessingOptions(
+        num_workers=cfg.num_workers, per_worker_buffer_size=cfg.per_worker_buffer_size))
+  return it
+
+
+def make_dataset(cfg: PipelineConfig) -> grain.IterDataset:
+  """grain IterDataset of (batched) examples from a stored dataset split.
+
+  `iter(ds)` gives a checkpointable iterator (get_state / set_state). Worker processes
+  (num_workers > 0) are spawned: call from under `if __name__ == "__main__":`.
+  """
+  if cfg.num_states < 1 or cfg.num_views < 1:
+    raise ValueError(f"PipelineConfig: num_states and num_views must be >= 1, got "
+                     f"{cfg.num_states}, {cfg.num_views}")
+  man = store.read_manifest(cfg.root)
+  if cfg.split not in man["splits"]:
+    raise ValueError(f"make_dataset: split {cfg.split!r} not in {list(man['splits'])}")
+  names = man["splits"][cfg.split]
+  if not names:
+    raise ValueError(f"make_dataset: split {cfg.split!r} of {cfg.root} is empty")
+  tf = SampleStoredExample(cfg.root, names, cfg.num_states, cfg.num_views, cfg.max_parts)
+  return _finish(grain.MapDataset.range(len(names)), cfg, tf)
+
+
+# ---------------------------------------------------------------------------------------------
+# Evaluation layout (held-out objects): 2 states x (4 input + 12 target) views.
+
+def load_eval_example(root, which, split: str = "test", max_parts: int = jm.DEFAULT_MAX_PARTS) -> dict:
+  """Eval example of held-out object `which` (index into the split or name).
+
+  Inputs: `images` etc. [2, 4, ...]; targets: target_images [2, 12, H, W, 3],
+  target_extrinsics [2, 12, 3, 4], target_intrinsics, target_depth, target_part, all in the
+  inputs' canonical frame. Extra keys: object_dir (str, the URDF folder for GT meshes),
+  object_name (str), world_to_canonical [4, 4] (normalized object frame -> canonical),
+  center [3], scale (object frame -> normalized: (x - center) * scale), eval_states [2, J].
+  """
+  man = store.read_manifest(root)
+  names = man["splits"][split]
+  name = names[which] if isinstance(which, (int, np.integer)) else which
+  rec = store.ObjectRecord(root, name)
+  if rec.meta["layout"] != build.EVAL:
+    raise ValueError(f"load_eval_example: {name} has layout {rec.meta['layout']!r}, not 'eval'")
+  n_in = rec.meta["num_input_views"]
+  S, V = rec.num_states, rec.num_views
+  views = np.tile(np.arange(n_in), (S, 1))
+  targets = np.tile(np.arange(n_in, V), (S, 1))
+  ex = stored_example(rec, np.arange(S), views, max_parts, names.index(name), targets)
+  from artsplat_jax.data.example import world_to_canonical
+  ex.update(object_dir=str(rec.object_dir()), object_name=name,
+            world_to_canonical=world_to_canonical(rec.extrinsics[0, 0], ex["rbar"]),
+            center=np.asarray(rec.meta["center"]), scale=float(rec.meta["scale"]),
+            eval_states=rec.joints()[4])
+  return ex
+
+
+def gt_part_meshes(example: dict, state: int, **load_kwargs):
+  """GT per-part meshes (list[trimesh], index 0 base) of an eval example at its state `state`,
+  in the example's canonical normalized frame."""
+  obj = load_object(example["object_dir"], **load_kwargs)
+  M = np.asarray(example["world_to_canonical"]) @ _normalization_matrix(example["center"], example["scale"])
+  out = []
+  for m in obj.meshes_at(example["eval_states"][state]):
+    m = m.copy()
+    m.apply_transform(M)
+    out.append(m)
+  return out
+
+
+def _normalization_matrix(center, scale):
+  N = np.eye(4) * float(scale)
+  N[3, 3] = 1.0
+  N[:3, 3] = -np.asarray(center, np.float64) * float(scale)
+  return N
+
+
+# ---------------------------------------------------------------------------------------------
+# On-the-fly procedural source: unlimited objects, rendered inside the pipeline, no disk cache.
+
+class RenderProceduralExample(grain.transforms.RandomMap):
+  """object index -> generate (category, seed) -> render S states x V views -> example."""
+
+  def __init__(self, categories, size, num_states, num_views, max_parts, seed):
+    self.categories = tuple(categories)
+    self.size, self.S, self.V, self.max_parts, self.seed = size, num_states, num_views, max_parts, seed
+    self._tmp = None
+
+  def random_map(self, index, rng: np.random.Generator):
+    index = int(index)
+    cat = self.categories[index % len(self.categories)]
+    if self._tmp is None:
+      self._tmp = tempfile.TemporaryDirectory(prefix="artsplat_proc_")
+    folder = Path(self._tmp.name) / f"o{index}"
+    generate_object(cat, self.seed * 1_000_003 + index, folder)
+    obj = load_object(folder)
+    plan = build.plan_object(obj, build.TRAIN, f"otf{self.seed}/{index}")
+    st = rng.choice(len(plan["states"]), self.S, replace=False)
+    H = W = self.size
+    K = cameras.intrinsics(H, W, plan["fov"])
+    fr = {k: [] for k in ("rgb", "depth", "part")}
+    ext = []
+    for s in st:
+      vs = rng.choice(plan["extrinsics"].shape[1], self.V, replace=False)
+      scene = render.build_scene(obj, plan["states"][s], plan["center"], plan["scale"])
+      out = render.render_views(scene, None, plan["extrinsics"][s, vs], K, H, W)
+      for k in fr:
+        fr[k].append(out[k])
+      ext.append(plan["extrinsics"][s, vs])
+    meta = build.joint_meta(obj, plan)
+    j = meta["joints"]
+    J = len(j["types"])
+    vals = np.asarray(meta["values"], np.float64).reshape(-1, J)
+    # the folder is only needed to load the object; drop it so the source never fills a disk
+    import shutil
+    shutil.rmtree(folder, ignore_errors=True)
+    return assemble_example(np.stack(fr["rgb"]), np.stack(fr["depth"]), np.stack(fr["part"]),
+                            np.stack(ext), np.broadcast_to(K, (self.S, self.V, 3, 3)),
+                            np.asarray(j["types"]), np.asarray(j["axes"]).reshape(J, 3),
+                            np.asarray(j["pivots"]).reshape(J, 3), vals[st],
+                            plan["states"][st], max_parts=self.max_parts, object_index=index)
+
+  def __getstate__(self):
+    d = dict(self.__dict__)
+    d["_tmp"] = None
+    return d
+
+
+def make_procedural_dataset(cfg: PipelineConfig) -> grain.IterDataset:
+  """Like `make_dataset`, but objects are generated and rendered on the fly (cfg.num_objects
+  distinct objects, categories cycled, cfg.image_size square images; no disk cache)."""
+  if cfg.image_size % 14:
+    raise ValueError(f"make_procedural_dataset: image_size must be a multiple of 14, got {cfg.image_size}")
+  tf = RenderProceduralExample(cfg.categories, cfg.image_size, cfg.num_states, cfg.num_views,
+                               cfg.max_parts, cfg.seed)
+  return _finish(grain.MapDataset.range(cfg.num_objects), cfg, tf)
