@@ -1,0 +1,58 @@
+"""Validation step: loss terms plus interpretable joint and appearance errors on a batch.
+
+Per-pixel metrics over the GT pixel sets of the batch (means over the B objects):
+  type_acc      argmax of the type logits equals the GT type (foreground)
+  axis_err_deg  sign-invariant angle between predicted and GT axis (moving pixels)
+  pivot_err     d_perp of the predicted pivot from the GT axis line (revolute pixels)
+  theta_err_deg |θ − θ*| in degrees (revolute); d_err |d − d*| (prismatic, normalized units)
+  depth_absrel  |D̂ − D| / D (foreground)
+  psnr          of the stage-2 renders vs the input images (only when the rgb loss is on)
+"""
+
+import jax
+import jax.numpy as jnp
+
+from artsplat_jax import geometry as geo
+from artsplat_jax import model as model_lib
+from artsplat_jax.losses import compute_losses, render_states
+from artsplat_jax.losses._masked import masked_mean
+
+
+def joint_metrics(preds, batch):
+  """Interpretable per-pixel errors of one example (see module docstring). -> dict of []."""
+  jm, gt, fg = preds.joint_map.astype(jnp.float32), batch["joint_map"], batch["mask"]
+  rev = fg & (gt[..., 1] > 0.5)
+  pri = fg & (gt[..., 2] > 0.5)
+  acc = (jnp.argmax(jm[..., 0:3], -1) == jnp.argmax(gt[..., 0:3], -1)).astype(jnp.float32)
+  return dict(
+      type_acc=masked_mean(acc, fg),
+      axis_err_deg=masked_mean(geo.axis_angle_error_deg(jm[..., 3:6], gt[..., 3:6]), rev | pri),
+      pivot_err=masked_mean(geo.perpendicular_distance(jm[..., 6:9], gt[..., 6:9], gt[..., 3:6]),
+                            rev),
+      theta_err_deg=masked_mean(jnp.degrees(jnp.abs(jm[..., 9] - gt[..., 9])), rev),
+      d_err=masked_mean(jnp.abs(jm[..., 10] - gt[..., 10]), pri),
+      depth_absrel=masked_mean(jnp.abs(preds.depth - batch["depth"])
+                               / jnp.maximum(batch["depth"], 1e-6), fg),
+  )
+
+
+def make_eval_step(graphdef, loss_cfg, batch_sharding, const_sharding, metric_sharding, *,
+                   params_sharding):
+  """jit of f(params, batch, lpips_params) -> dict of mean validation metrics."""
+
+  def one(params, batch, lpips_params):
+    preds = model_lib.apply(graphdef, params, batch["images"])
+    out = dict(compute_losses(preds, batch, loss_cfg, lpips_params))
+    out.update(joint_metrics(preds, batch))
+    if loss_cfg.weights.rgb > 0:
+      rendered = render_states(preds, batch, loss_cfg.rgb)
+      mse = jnp.mean((rendered - batch["images"]) ** 2)
+      out["psnr"] = -10.0 * jnp.log10(jnp.maximum(mse, 1e-10))
+    return out
+
+  def step(params, batch, lpips_params):
+    out = jax.vmap(lambda b: one(params, b, lpips_params))(batch)
+    return jax.tree.map(jnp.mean, out)
+
+  return jax.jit(step, in_shardings=(params_sharding, batch_sharding, const_sharding),
+                 out_shardings=metric_sharding)

@@ -1,0 +1,88 @@
+"""Shared defaults of every experiment config (the paper's optimizer and loss weights).
+
+Experiment files import `base_config()` and override only what differs. Every key is listed
+here, so a misspelled override (`--config.optim.lrr=...`) fails loudly (ConfigDict is locked by
+absl's config_flags).
+"""
+
+import os
+
+import ml_collections
+
+
+def base_config():
+  c = ml_collections.ConfigDict()
+  c.seed = 0
+  c.total_steps = 80_000
+
+  # --- model: a ModelConfig preset plus field overrides
+  c.model = ml_collections.ConfigDict()
+  c.model.preset = "full"
+  c.model.overrides = ml_collections.ConfigDict()
+
+  # --- data (the training example of docs/INTERFACES.md)
+  c.data = ml_collections.ConfigDict()
+  c.data.kind = "store"                 # "store" (on-disk dataset) or "synthetic"
+  c.data.root = ""                      # store directory
+  c.data.batch_size = 1                 # objects per global batch (paper: 1 object of 8 images)
+  c.data.states = 2
+  c.data.views = 4
+  c.data.height = 448
+  c.data.width = 448
+  c.data.max_parts = 7
+  c.data.num_examples = 64              # synthetic only
+  c.data.num_val_examples = 4           # synthetic only
+  c.data.seed = 0
+  c.data.num_threads = 2
+  c.data.prefetch = 2
+
+  # --- mesh: data × fsdp (Auto axes; see artsplat_jax/train/sharding.py)
+  c.mesh = ml_collections.ConfigDict()
+  c.mesh.data = -1
+  c.mesh.fsdp = 1
+  c.mesh.min_shard_size = 2 ** 14
+
+  # --- optimizer (paper Sec. 4.1)
+  c.optim = ml_collections.ConfigDict()
+  c.optim.lr = 1e-4
+  c.optim.end_lr = 1e-5
+  c.optim.warmup_steps = 1000
+  c.optim.total_steps = c.get_ref("total_steps")
+  c.optim.b1 = 0.9
+  c.optim.b2 = 0.95
+  c.optim.weight_decay = 0.05
+  c.optim.clip_norm = 0.5
+  c.optim.mu_dtype = "float32"
+  c.optim.lr_mult = ml_collections.ConfigDict({"lora": 0.1})
+
+  # --- losses (paper Sec. 3.4 / 4.1; VGGT's pose/depth settings)
+  c.loss = ml_collections.ConfigDict()
+  c.loss.weights = ml_collections.ConfigDict(
+      dict(pose=3.0, depth=3.0, joint=5.0, consist=0.5, smooth=0.1, rgb=0.0))
+  c.loss.pose = ml_collections.ConfigDict(
+      dict(weight_T=1.0, weight_R=1.0, weight_FL=0.5, stage_decay=0.6, min_valid_pixels=100))
+  c.loss.depth = ml_collections.ConfigDict(
+      dict(gamma=1.0, alpha=0.2, quantile=0.98, min_elements=1000, grad_scales=4))
+  c.loss.joint = ml_collections.ConfigDict(dict(huber_delta_theta=1.0, huber_delta_d=1.0))
+  c.loss.smooth = ml_collections.ConfigDict(dict(channels=None))
+  c.loss.rgb = ml_collections.ConfigDict(dict(
+      lpips_weight=0.1,
+      lpips_path=os.path.expanduser("~/.cache/artsplat_jax/lpips_vgg16.npz"),
+      background=(1.0, 1.0, 1.0),
+      gaussian_stride=1,
+  ))
+
+  # --- loop
+  c.train = ml_collections.ConfigDict()
+  c.train.log_every = 10
+  c.train.save_every = 1000
+  c.train.keep = 3
+  c.train.async_checkpoint = True
+  c.train.eval_every = 5000             # 0 disables validation
+  c.train.eval_batches = 2
+  c.train.max_bad_steps = 20
+  c.train.init_from = ""                # stage 2: a stage-1 work directory
+
+  c.log = ml_collections.ConfigDict()
+  c.log.tensorboard = False
+  return c

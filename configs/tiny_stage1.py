@@ -1,0 +1,29 @@
+"""Tiny stage 1 on 2 CPU cores: 112×112, S=2 states × V=4 views, batch 1 object, no rendering.
+
+  python train.py --config=configs/tiny_stage1.py --workdir=runs/tiny_stage1 \
+      --config.data.root=data_cache/procedural_train
+
+Trains the tiny model (width 128, 4 AA layers, conv patch embed; every group trainable: there
+are no pretrained weights at this size) from scratch with the paper's losses. Expect the total
+loss to fall clearly within a few hundred steps.
+"""
+
+from configs.common import base_config
+
+
+def get_config(arg=None):
+  c = base_config()
+  c.total_steps = 3000
+  c.model.preset = "tiny"
+  c.data.height = c.data.width = 112
+  c.data.batch_size = 1
+  c.optim.warmup_steps = 100
+  c.optim.lr = 3e-4          # from scratch at tiny width: the paper's 1e-4 is for LoRA fine-tuning
+  c.optim.end_lr = 3e-5
+  c.train.log_every = 5
+  c.train.save_every = 100
+  c.train.eval_every = 500
+  c.train.eval_batches = 1
+  if arg == "synthetic":
+    c.data.kind = "synthetic"
+  return c

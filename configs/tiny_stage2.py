@@ -1,0 +1,19 @@
+"""Tiny stage 2: resumes tiny stage 1 and adds L_rgb = MSE + 0.1 LPIPS through the GT-part
+articulation and the rasterizer.
+
+  python train.py --config=configs/tiny_stage2.py --workdir=runs/tiny_stage2 \
+      --config.train.init_from=runs/tiny_stage1 --config.data.root=data_cache/procedural_train
+
+Needs the LPIPS weights (`python -m artsplat_jax.losses.lpips convert ...`; the trainer says how).
+"""
+
+from configs import tiny_stage1
+
+
+def get_config(arg=None):
+  c = tiny_stage1.get_config(arg)
+  c.total_steps = 1500
+  c.loss.weights.rgb = 1.0
+  c.optim.warmup_steps = 50
+  c.train.init_from = "runs/tiny_stage1"
+  return c
