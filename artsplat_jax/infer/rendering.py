@@ -12,7 +12,7 @@ __all__ = ["render_gaussians", "render_state"]
 
 def render_gaussians(gaussians: dict, extrinsics: np.ndarray, intrinsics: np.ndarray,
                      height: int, width: int, background=(1.0, 1.0, 1.0),
-                     batch: int = 4) -> dict:
+                     batch: int = 4, eps2d: float = 0.3) -> dict:
     """Render Gaussians from C cameras.
 
     Args:
@@ -21,6 +21,8 @@ def render_gaussians(gaussians: dict, extrinsics: np.ndarray, intrinsics: np.nda
         +0.5 (rasterizer convention).
       background: RGB in [0,1] (white by default, as the evaluation protocol).
       batch: cameras per rasterizer call (bounds memory).
+      eps2d: the rasterizer's 2D dilation in px^2 (0.3 = gsplat / AnySplat, what predicted
+        Gaussians are trained for).
     Returns:
       dict(color [C,H,W,3] clipped to [0,1], alpha [C,H,W], depth [C,H,W] (expected z, 0 where
       alpha < 1e-6)) as numpy float32.
@@ -42,7 +44,7 @@ def render_gaussians(gaussians: dict, extrinsics: np.ndarray, intrinsics: np.nda
     colors, alphas, depths = [], [], []
     for s in range(0, c, batch):
         out = splat.render_retry(*args, view[s:s + batch], Ks[s:s + batch], height, width,
-                                 np.asarray(background, np.float32))
+                                 np.asarray(background, np.float32), eps2d=float(eps2d))
         a = np.asarray(out.alpha)
         colors.append(np.clip(np.asarray(out.color), 0.0, 1.0))
         alphas.append(a)
