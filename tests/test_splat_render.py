@@ -37,6 +37,19 @@ def _scene(seed, degenerate=True):
         jnp.asarray(s.viewmat), jnp.asarray(s.K)]
 
 
+def _pad(means, quats, scales, opac, sh, viewmat, K):
+    """Pad a small scene to N Gaussians with zero-opacity ones (culled, so the image is
+    unchanged) and degree-4 SH, so that every test reuses the same compiled programs."""
+    n = means.shape[0]
+    pad = lambda x, v: jnp.concatenate([x, jnp.full((N - n,) + x.shape[1:], v, x.dtype)])
+    sh = jnp.concatenate([sh, jnp.zeros((n, 25 - sh.shape[1], 3))], axis=1)
+    return [pad(means, 1.0), pad(quats, 1.0), pad(scales, 0.1), pad(opac, 0.0), pad(sh, 0.0),
+            viewmat, K]
+
+
+_project = jax.jit(project_gaussians, static_argnums=(6, 7))
+
+
 def _loss(fn, cot, **kw):
     def f(means, quats, scales, opac, sh, viewmat, K):
         out = fn(means, quats, scales, opac, sh, viewmat, K, H, W, BG, **kw)
@@ -111,10 +124,10 @@ def _single(opacity, scale, sh_dc, mean=(0.0, 0.0, 4.0), size=32, f=32.0):
 
 def test_single_isotropic_gaussian_has_the_analytic_footprint():
     size, z, s, o = 32, 4.0, 0.5, 0.8
-    args = _single(o, s, [0.5, -0.2, 1.0], size=size)
-    out = splat.render(*args, size, size, BG)
+    args = _pad(*_single(o, s, [0.5, -0.2, 1.0], size=size))
+    out = splat.render(*args, H, W, BG)
     var = (32.0 * s / z) ** 2 + 0.3                      # EWA variance + eps2d, in px^2
-    yy, xx = np.mgrid[0:size, 0:size] + 0.5
+    yy, xx = np.mgrid[0:H, 0:W] + 0.5
     d2 = (xx - (size / 2 + 0.5)) ** 2 + (yy - (size / 2 + 0.5)) ** 2
     alpha = o * np.exp(-0.5 * d2 / var)
     alpha = np.where(alpha >= 1 / 255, alpha, 0.0)
@@ -138,12 +151,13 @@ def test_stacked_opaque_gaussians_stop_exclusively_at_1e4():
     sh = jnp.zeros((3, 1, 3)).at[:, 0].set(jnp.array([[1.0, -2, -2], [-2, 1, -2], [-2, -2, 1]]))
     K = jnp.array([[32.0, 0, 16.5], [0, 32.0, 16.5], [0, 0, 1]])
     bg = jnp.array([0.2, 0.3, 0.4])
-    out = splat.render(means, quats, scales, jnp.ones(3), sh, jnp.eye(4), K, 32, 32, bg,
-                       max_alpha=0.999)
+    args = _pad(means, quats, scales, jnp.ones(3), sh, jnp.eye(4), K)
+    out = splat.render(*args, H, W, bg)
+    assert splat.DEFAULT_MAX_ALPHA == 0.999
     c0 = np.maximum(0.28209479177387814 * np.array([1.0, -2, -2]) + 0.5, 0)
     np.testing.assert_allclose(out.color[16, 16], 0.999 * c0 + 0.001 * np.asarray(bg), atol=1e-6)
     np.testing.assert_allclose(out.depth[16, 16], 0.999 * 2.0, atol=1e-5)
-    dense = splat.render_dense(means, quats, scales, jnp.ones(3), sh, jnp.eye(4), K, 32, 32, bg)
+    dense = splat.render_dense(*args, H, W, bg)
     np.testing.assert_allclose(out.color, dense.color, atol=1e-6)
 
 
@@ -174,25 +188,29 @@ def test_vmap_over_scenes_equals_a_loop():
 
 def test_overflow_is_reported_and_retry_gives_the_exact_image():
     args = _scene(7)
-    ref = splat.render(*args, H, W, BG)
-    assert not bool(ref.overflow)
-    small_cap = splat.render(*args, H, W, BG, capacity=64, tile_capacity=64)
-    small_tile = splat.render(*args, H, W, BG, capacity=int(ref.n_pairs) + 10, tile_capacity=8)
+    default = splat.render(*args, H, W, BG)
+    cap, tcap = splat.plan_buckets(default.n_pairs, default.max_tile_count)
+    assert cap >= int(default.n_pairs) and tcap >= int(default.max_tile_count)
+    ref = splat.render(*args, H, W, BG, capacity=cap, tile_capacity=tcap)
+    assert not bool(ref.overflow) and not bool(default.overflow)
+    np.testing.assert_allclose(ref.color, default.color, atol=1e-6)
+    small_cap = splat.render(*args, H, W, BG, capacity=64, tile_capacity=tcap)
+    small_tile = splat.render(*args, H, W, BG, capacity=cap, tile_capacity=8)
+    assert int(ref.n_pairs) > 64 and int(ref.max_tile_count) > 8
     assert bool(small_cap.overflow) and bool(small_tile.overflow)
     assert int(small_cap.n_pairs) == int(ref.n_pairs)            # counts are exact anyway
     assert int(small_tile.max_tile_count) == int(ref.max_tile_count)
-    assert float(jnp.abs(small_tile.color - ref.color).max()) > 1e-2  # the image is incomplete
-    fixed = splat.render_retry(*args, H, W, BG, capacity=64, tile_capacity=8)
+    for bad in (small_cap, small_tile):                            # the images are incomplete
+        assert float(jnp.abs(bad.color - ref.color).max()) > 1e-2
+    fixed = splat.render_retry(*args, H, W, BG, capacity=64, tile_capacity=tcap)
     assert not bool(fixed.overflow)
     np.testing.assert_allclose(fixed.color, ref.color, atol=1e-6)
     np.testing.assert_allclose(fixed.depth, ref.depth, atol=1e-5)
-    cap, tcap = splat.plan_buckets(ref.n_pairs, ref.max_tile_count)
-    assert cap >= int(ref.n_pairs) and tcap >= int(ref.max_tile_count)
 
 
 def test_exact_tile_counts_match_brute_force():
     args = _scene(8)
-    proj = project_gaussians(*args[:4], args[5], args[6], W, H)
+    proj = _project(*args[:4], args[5], args[6], W, H)
     grid = tile_grid(W, H)
     rects = np.asarray(tile_rects(proj.means2d, proj.radii, grid))
     brute = np.zeros((grid.grid_h, grid.grid_w), int)
@@ -207,7 +225,7 @@ def test_exact_tile_counts_match_brute_force():
 def test_every_contributing_pixel_lies_in_the_screen_box():
     """Opacity-aware boxes: alpha >= 1/255 never occurs outside [u +- rx] x [v +- ry]."""
     args = _scene(9)
-    proj = project_gaussians(*args[:4], args[5], args[6], W, H)
+    proj = _project(*args[:4], args[5], args[6], W, H)
     yy, xx = np.mgrid[0:H, 0:W] + 0.5
     m, con, o, r = (np.asarray(x, np.float64) for x in (proj.means2d, proj.conics,
                                                         proj.opacities, proj.radii))
