@@ -8,6 +8,7 @@ camera, so the predicted world is camera 0's frame in VGGT's normalized scale.
 
 from __future__ import annotations
 
+import functools
 import re
 from typing import Optional, Sequence
 
@@ -24,7 +25,7 @@ from artsplat_jax.model.heads.camera import CameraHead
 from artsplat_jax.model.heads.dpt import activate_depth, activate_points, dpt_head_from_cfg
 from artsplat_jax.model.heads.gaussian import GaussianHead, activate_gaussians
 from artsplat_jax.model.heads.joint import JointHead
-from artsplat_jax.model.layers import NumpyRngs
+from artsplat_jax.model.layers import AbstractRngs, NumpyRngs
 
 
 @struct.dataclass
@@ -138,18 +139,38 @@ class ArtSplat(nnx.Module):
 
 
 # ------------------------------------------------------------------ functional API
-def _build_state(cfg: ModelConfig, key, holder: Optional[dict] = None):
-  graphdef, state = nnx.split(ArtSplat(cfg, rngs=nnx.Rngs(params=key)))
-  if holder is not None:
-    holder["graphdef"] = graphdef
-  return state
+@functools.lru_cache(maxsize=8)
+def _abstract(cfg: ModelConfig):
+  holder = {}
+
+  def build():
+    model = ArtSplat(cfg, rngs=AbstractRngs())
+    kinds = {}
+    for path, mod in nnx.iter_graph(model):
+      kind = getattr(type(mod), "torch_layout", None)
+      if kind:
+        kinds["/".join(str(p) for p in path) + "/weight"] = kind
+    holder["kinds"] = tuple(sorted(kinds.items()))
+    holder["graphdef"], state = nnx.split(model)
+    return state
+
+  shapes = jax.eval_shape(build)
+  return holder["graphdef"], shapes, holder["kinds"]
 
 
 def abstract_init(cfg: ModelConfig):
-  """(graphdef, params as jax.ShapeDtypeStruct) without allocating: for full-size shape checks."""
-  holder = {}
-  shapes = jax.eval_shape(lambda k: _build_state(cfg, k, holder), jax.random.key(0))
-  return holder["graphdef"], shapes
+  """(graphdef, params as jax.ShapeDtypeStruct) without allocating: for full-size shape checks.
+
+  Cached per config (the config is hashable); treat the result as read-only.
+  """
+  graphdef, shapes, _ = _abstract(cfg)
+  return graphdef, shapes
+
+
+def weight_layouts(cfg: ModelConfig) -> dict:
+  """{param path of a weight: 'linear' | 'conv' | 'convT'} (modules' `torch_layout`), i.e. every
+  weight whose layout differs from PyTorch's; used by the weight converter."""
+  return dict(_abstract(cfg)[2])
 
 
 def init(cfg: ModelConfig, seed: int = 0):

@@ -192,6 +192,7 @@ class ModelConfig:
         dino_depth=2, dino_num_heads=4, dino_pos_grid=4, camera_trunk_depth=1,
         camera_num_heads=4, dpt_features=32, dpt_out_channels=(16, 32, 64, 64),
         intermediate_layer_idx=(0, 1, 2, 3), use_point_head=True, use_state_tokens=False,
+        use_gaussian_head=False,
         use_csa=False, gs_head_features_2=32, csa_num_heads=4, lora_rank=0,
         trainable_groups=ALL_GROUPS,
     )

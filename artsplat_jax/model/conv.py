@@ -25,6 +25,8 @@ def _torch_uniform(key, shape, fan_in, dtype):
 class Conv2d(nnx.Module):
   """2D convolution, symmetric zero padding as PyTorch. x [N, H, W, in] -> [N, H', W', out]."""
 
+  torch_layout = "conv"     # PyTorch stores weight [out, in, kh, kw]
+
   def __init__(self, in_ch: int, out_ch: int, kernel: int, *, rngs: nnx.Rngs, stride: int = 1,
                padding: int = 0, bias: bool = True, dtype="float32", param_dtype="float32",
                zero_init: bool = False):
@@ -68,6 +70,8 @@ class ConvTranspose2d(nnx.Module):
   Output pixel (k·y + i, k·x + j, o) = Σ_c x[y, x, c] W[c, i, j, o] + b[o] (no kernel flip to get
   wrong). x [N, h, w, in] -> [N, k·h, k·w, out].
   """
+
+  torch_layout = "convT"    # PyTorch stores weight [in, out, kh, kw]
 
   def __init__(self, in_ch: int, out_ch: int, kernel: int, *, rngs: nnx.Rngs,
                dtype="float32", param_dtype="float32"):

@@ -44,8 +44,18 @@ class NumpyRngs:
     return self
 
 
+class AbstractRngs(NumpyRngs):
+  """For building a model under `jax.eval_shape` only: random initialisers return traced zeros
+  of the right shape (tracing ~1500 threefry samplers at full size costs tens of seconds)."""
+
+  def __init__(self):
+    pass
+
+
 def trunc_normal(key, shape, std=0.02, dtype=jnp.float32):
   """Truncated normal N(0, std²) cut at ±2σ (timm's trunc_normal_, used by VGGT/DINOv2)."""
+  if isinstance(key, AbstractRngs):
+    return jnp.zeros(shape, dtype)
   if isinstance(key, NumpyRngs):
     x = key.gen.standard_normal(shape)
     bad = np.abs(x) > 2.0
@@ -58,6 +68,8 @@ def trunc_normal(key, shape, std=0.02, dtype=jnp.float32):
 
 def uniform(key, shape, bound, dtype=jnp.float32):
   """U(−bound, bound)."""
+  if isinstance(key, AbstractRngs):
+    return jnp.zeros(shape, dtype)
   if isinstance(key, NumpyRngs):
     return jnp.asarray(key.gen.uniform(-bound, bound, shape).astype(np.dtype(dtype)))
   return jax.random.uniform(key, shape, dtype, -bound, bound)
@@ -92,6 +104,8 @@ class Linear(nnx.Module):
   `nnx.LoRAParam` leaves named `lora_a` / `lora_b` (the path-based groups select them).
   x: [..., in] -> [..., out] in `dtype`.
   """
+
+  torch_layout = "linear"   # PyTorch stores weight [out, in]
 
   def __init__(self, in_features: int, out_features: int, *, rngs: nnx.Rngs, bias: bool = True,
                lora_rank: int = 0, lora_alpha: float = 16.0, dtype="float32",
