@@ -41,8 +41,8 @@ def _rng(*keys) -> np.random.Generator:
 def plan_object(obj, layout: str, seed, *, num_states=16, num_views=48, fov_range=(40.0, 55.0)):
   """Articulation states and cameras of one object (world = normalized object frame).
 
-  Returns dict(states [S, J], extrinsics [S, V, 3, 4], intrinsics_fov (deg), center [3], scale,
-  radius): train layout S = num_states (stratified), V = num_views drawn from the 48-view layout
+  Returns dict(states [S, J], extrinsics [S, V, 3, 4], fov (deg), center [3], scale, radius
+  (bounding sphere over the states), distance (mean camera distance)): train layout S = num_states (stratified), V = num_views drawn from the 48-view layout
   (all 48 by default); eval layout S = 2, V = 16 (4 input, then 12 target views).
   """
   rng = _rng("plan", obj.name, seed, layout)
@@ -55,19 +55,26 @@ def plan_object(obj, layout: str, seed, *, num_states=16, num_views=48, fov_rang
   else:
     raise ValueError(f"plan_object: layout must be {TRAIN!r} or {EVAL!r}, got {layout!r}")
   fov = float(rng.uniform(*fov_range))
-  # Camera distance: the object's bounding sphere over all its states fits the view.
-  radius = max(float(np.linalg.norm((np.concatenate(obj.piece_vertices_at(s)) - center) * scale,
-                                    axis=-1).max()) for s in st)
-  dist = cameras.camera_distance(radius, fov)
-  ext = []
+  angles = []
   for _ in range(len(st)):  # cameras are jittered independently per state
     if layout == TRAIN:
-      e, _, _ = cameras.training_cameras(rng, dist)
+      e, a = cameras.layout_angles(rng, cameras.TRAIN_LAYERS)
       if num_views < len(e):
-        e = e[np.sort(rng.choice(len(e), num_views, replace=False))]
+        keep = np.sort(rng.choice(len(e), num_views, replace=False))
+        e, a = e[keep], a[keep]
     else:
-      e, _, _ = cameras.eval_cameras(rng, dist)
-    ext.append(e)
+      e, a = cameras.layout_angles(rng, (cameras.EVAL_INPUT_LAYER, cameras.EVAL_TARGET_LAYER))
+    angles.append((e, a))
+  # Each camera sits on its view ray at the distance where the object, in that view's state,
+  # just fills the frame (never cut off): the object fills the view at every elevation.
+  ext, dists, radius = [], [], 0.0
+  for s, (e, a) in zip(st, angles):
+    pts = (np.concatenate(obj.piece_vertices_at(s)) - center) * scale
+    radius = max(radius, float(np.linalg.norm(pts, axis=-1).max()))
+    d = cameras.fit_distance(pts, e, a, fov)
+    ext.append(cameras.look_at(e, a, d))
+    dists.append(d)
+  dist = float(np.mean(dists))
   return dict(states=st, extrinsics=np.stack(ext), fov=fov, center=center, scale=scale,
               radius=radius, distance=dist)
 
@@ -184,7 +191,7 @@ def parse_args(argv=None):
   p.add_argument("--pm-test-fraction", type=float, default=0.15)
   p.add_argument("--pm-val-fraction", type=float, default=0.05)
   p.add_argument("--categories", default=None, help="comma list (default: all)")
-  p.add_argument("--size", type=int, default=112, help="image height = width (multiple of 14)")
+  p.add_argument("--size", type=int, default=112, help="image height = width (a multiple of 14 for the model)")
   p.add_argument("--states", type=int, default=16, help="states per train-layout object")
   p.add_argument("--views", type=int, default=48, help="views per state (<= 48)")
   p.add_argument("--max-joints", type=int, default=7)
@@ -192,8 +199,11 @@ def parse_args(argv=None):
   p.add_argument("--seed", type=int, default=0)
   p.add_argument("--no-progress", action="store_true")
   a = p.parse_args(argv)
-  if a.size <= 0 or a.size % 14:
-    p.error(f"--size must be a positive multiple of 14, got {a.size}")
+  if a.size <= 0:
+    p.error(f"--size must be positive, got {a.size}")
+  if a.size % 14:
+    print(f"[build] warning: --size {a.size} is not a multiple of 14; the model's pipeline "
+          f"(assemble_example) will refuse these frames", file=sys.stderr)
   if not 1 <= a.views <= 48:
     p.error(f"--views must be in [1, 48], got {a.views}")
   if a.states < 2:

@@ -79,6 +79,22 @@ def eval_cameras(rng, radius):
   return look_at(e, a, radius), e, a
 
 
+def fit_distance(points, elev_deg, azim_deg, fov_deg: float, margin: float = 1.08) -> np.ndarray:
+  """Per view, the smallest camera distance at which every point [n, 3] (around the look-at
+  target at the origin) lies inside a square FoV of fov_deg, the half-width enlarged by
+  `margin`. Cameras look at the origin with no roll. -> [V] distances."""
+  pts = np.asarray(points, np.float64).reshape(-1, 3)
+  ex = look_at(elev_deg, azim_deg, 1.0)
+  R = ex[:, :, :3].astype(np.float64)            # [V, 3, 3] rows: right, down, forward
+  c = np.einsum("vij,nj->vni", R, pts)           # camera-oriented coords, origin at the target
+  lateral = np.maximum(np.abs(c[..., 0]), np.abs(c[..., 1]))
+  tan = np.tan(np.deg2rad(fov_deg) / 2) / margin
+  # a point at forward offset f is at depth (dist + f); it fits if lateral <= tan (dist + f)
+  need = (lateral / tan - c[..., 2]).max(axis=1)
+  near = (-c[..., 2]).max(axis=1) + 0.05 * np.abs(pts).max()  # keep every point in front
+  return np.maximum(need, near)
+
+
 def camera_distance(object_radius: float, fov_deg: float, margin: float = 1.05) -> float:
   """Distance at which a sphere of object_radius around the target just fits the FoV (x margin)."""
   return float(margin * object_radius / np.sin(np.deg2rad(fov_deg) / 2))
