@@ -16,11 +16,19 @@ from __future__ import annotations
 import numpy as np
 
 from artsplat_jax import geometry
-from artsplat_jax.infer.reconstruction import SH_C0
+from artsplat_jax.infer.parts import PartConfig
+from artsplat_jax.infer.reconstruction import SH_C0, PostConfig
 
-__all__ = ["oracle_predictions", "pixel_footprint_discs"]
+__all__ = ["ORACLE_POST", "ORACLE_EPS2D", "oracle_predictions", "pixel_footprint_discs"]
 
-_COVER = 0.6      # disc std dev per unit of pixel spacing (neighbouring discs overlap at ~1.7 sigma)
+# GT joint values are exact per pixel, so parts sharing a joint line are separable by any value
+# difference (the default gaps are sized for the noise of predicted joint maps).
+ORACLE_POST = PostConfig(parts=PartConfig(split_gap=1e-4, split_gap_rad=1e-4))
+# The oracle's discs already cover the pixel footprint; a smaller 2D dilation than gsplat's 0.3
+# px^2 keeps silhouettes from bleeding one pixel outwards.
+ORACLE_EPS2D = 0.1
+
+_COVER = 0.45     # disc std dev per unit of pixel spacing (blur vs. holes; eps2d adds to it)
 _THIN = 0.05      # normal-direction std dev relative to the in-plane footprint
 _MAX_STRETCH = 4  # in-plane extent at most this many isotropic footprints (grazing angles)
 
