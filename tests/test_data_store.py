@@ -81,3 +81,19 @@ def test_broken_object_is_reported_and_skipped(tmp_path):
   man = store.read_manifest(root)
   assert sum(len(v) for v in man["splits"].values()) == 4
   assert "pm_bad1" not in man["objects"]
+
+
+@pytest.mark.slow
+def test_multiprocess_build_matches_single_process(tmp_path):
+  a = tmp_path / "a"
+  b = tmp_path / "b"
+  common = ["--train", "3", "--test", "1", "--size", "28", "--states", "2", "--views", "3",
+            "--no-progress"]
+  assert build.main(["--out", str(a), "--workers", "1", *common]) == 0
+  assert build.main(["--out", str(b), "--workers", "2", *common]) == 0
+  ma, mb = store.read_manifest(a), store.read_manifest(b)
+  assert ma["splits"] == mb["splits"]
+  for name in ma["objects"]:
+    ra, rb = store.ObjectRecord(a, name), store.ObjectRecord(b, name)
+    assert (ra.dir / "frames.bin").read_bytes() == (rb.dir / "frames.bin").read_bytes()
+    np.testing.assert_array_equal(ra.extrinsics, rb.extrinsics)
