@@ -26,9 +26,9 @@ __all__ = ["ORACLE_POST", "ORACLE_EPS2D", "oracle_predictions", "pixel_footprint
 ORACLE_POST = PostConfig(parts=PartConfig(split_gap=1e-4, split_gap_rad=1e-4))
 # The oracle's discs already cover the pixel footprint; a smaller 2D dilation than gsplat's 0.3
 # px^2 keeps silhouettes from bleeding one pixel outwards.
-ORACLE_EPS2D = 0.1
+ORACLE_EPS2D = 0.05
 
-_COVER = 0.45     # disc std dev per unit of pixel spacing (blur vs. holes; eps2d adds to it)
+_COVER = 0.35     # disc std dev per unit of pixel spacing (blur vs. holes; eps2d adds to it)
 _THIN = 0.05      # normal-direction std dev relative to the in-plane footprint
 _MAX_STRETCH = 4  # in-plane extent at most this many isotropic footprints (grazing angles)
 

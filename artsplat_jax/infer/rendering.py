@@ -41,17 +41,28 @@ def render_gaussians(gaussians: dict, extrinsics: np.ndarray, intrinsics: np.nda
         return dict(color=bg.copy(), alpha=z, depth=z.copy())
     args = [np.asarray(gaussians[k], np.float32)
             for k in ("means", "quats", "scales", "opacities", "sh")]
+    # Pad the Gaussians to a power-of-two count (opacity 0: no contribution) and the cameras to
+    # whole batches, so calls with similar sizes reuse one compiled rasterizer.
+    n_pad = max(1024, 1 << (n - 1).bit_length()) - n
+    if n_pad:
+        args = [np.concatenate([a, np.repeat(a[:1], n_pad, 0)]) for a in args]
+        args[3][n:] = 0.0
+        args[2][n:] = 1e-6
+    c_pad = (-c) % batch if c > batch else 0
+    if c_pad:
+        view = np.concatenate([view, np.repeat(view[-1:], c_pad, 0)])
+        Ks = np.concatenate([Ks, np.repeat(Ks[-1:], c_pad, 0)])
     colors, alphas, depths = [], [], []
-    for s in range(0, c, batch):
+    for s in range(0, c + c_pad, batch):
         out = splat.render_retry(*args, view[s:s + batch], Ks[s:s + batch], height, width,
                                  np.asarray(background, np.float32), eps2d=float(eps2d))
         a = np.asarray(out.alpha)
         colors.append(np.clip(np.asarray(out.color), 0.0, 1.0))
         alphas.append(a)
         depths.append(np.where(a > 1e-6, np.asarray(out.expected_depth), 0.0))
-    return dict(color=np.concatenate(colors).astype(np.float32),
-                alpha=np.concatenate(alphas).astype(np.float32),
-                depth=np.concatenate(depths).astype(np.float32))
+    return dict(color=np.concatenate(colors)[:c].astype(np.float32),
+                alpha=np.concatenate(alphas)[:c].astype(np.float32),
+                depth=np.concatenate(depths)[:c].astype(np.float32))
 
 
 def render_state(recon: Reconstruction, target, extrinsics, intrinsics, height=None, width=None,

@@ -1,0 +1,191 @@
+"""Evaluation protocol (paper Sec. 4.1 / App. C; formulas in reference/eval_protocol.md).
+
+Per held-out object (2 states x (4 input + 12 target views), `data.pipeline.load_eval_example`):
+  * reconstruct from the 8 input images (model or oracle);
+  * motion: predicted parts matched to GT parts by Hungarian assignment (`eval.matching`);
+    Ang (deg, sign-invariant) per GT movable part, Pos per GT revolute part; unmatched GT parts get
+    the fixed penalties (90 deg, 1.0); the part-count error is reported separately;
+  * appearance: PSNR / SSIM of renders of each observed state at its 12 target views, on white;
+  * geometry: squared Chamfer distances on 10k points per surface. Predicted surfaces per part
+    come from TSDF fusion of that part's rendered depth (the other parts removed) at the state's
+    16 cameras (4 input + 12 target); GT surfaces are the GT part meshes (area-weighted samples),
+    both in the example's canonical normalized frame. CD-s: static base; CD-m: mean over GT
+    movable parts (matched prediction, or the whole prediction if unmatched); CD-w: union of all
+    parts. Averaged over the 2 states.
+Aggregates: means over objects, separately for the single-joint and multi-joint splits.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Callable
+
+import numpy as np
+
+from artsplat_jax.eval.matching import JointSpec, match_parts
+from artsplat_jax.eval.meshing import density_mesh, sample_surface, tsdf_fusion
+from artsplat_jax.eval.metrics import chamfer, psnr, ssim
+from artsplat_jax.infer.articulate import articulate_to
+from artsplat_jax.infer.reconstruction import Reconstruction
+from artsplat_jax.infer.rendering import render_gaussians
+
+__all__ = ["EvalConfig", "gt_joints", "evaluate_reconstruction", "evaluate_split", "aggregate",
+           "METRICS"]
+
+METRICS = ("cd_w", "cd_s", "cd_m", "ang", "pos", "psnr", "ssim")
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    """meshing: "tsdf" (rendered depth fusion, the protocol) or "density" (no renders, faster).
+    tsdf_resolution: voxels along the longest side. n_points: surface samples per set.
+    geometry: compute the Chamfer distances at all. seed: sampling seed."""
+
+    meshing: str = "tsdf"
+    tsdf_resolution: int = 64
+    n_points: int = 10000
+    geometry: bool = True
+    seed: int = 0
+
+
+def gt_joints(example: dict) -> list:
+    """GT movable joints [(part id k, JointSpec)] of an example (rows k >= 1 with part_valid)."""
+    out = []
+    for k in range(1, len(example["joint_type"])):
+        if bool(example["part_valid"][k]) and int(example["joint_type"][k]) in (1, 2):
+            out.append((k, JointSpec(int(example["joint_type"][k]),
+                                     np.asarray(example["joint_axis"][k], float),
+                                     np.asarray(example["joint_pivot"][k], float))))
+    return out
+
+
+def _part_points(recon: Reconstruction, g: dict, state: int, cams, cfg: EvalConfig,
+                 eps2d: float, rng) -> list:
+    """Surface samples [n, 3] per link (0 = base, k = part k) of the Gaussians g at `state`."""
+    ext, Ks = cams
+    out = []
+    for k in range(len(recon.parts) + 1):
+        sel = recon.part == k
+        if sel.sum() < 4:
+            out.append(np.zeros((0, 3)))
+            continue
+        gk = {key: v[sel] for key, v in g.items()}
+        if cfg.meshing == "tsdf":
+            r = render_gaussians(gk, ext, Ks, recon.height, recon.width, eps2d=eps2d)
+            depth = np.where(r["alpha"] > 0.5, r["depth"], 0.0)
+            lo, hi = gk["means"].min(0), gk["means"].max(0)
+            pad = 0.1 * (hi - lo) + 1e-3
+            mesh = tsdf_fusion(depth, ext, Ks, np.stack([lo - pad, hi + pad]),
+                               resolution=cfg.tsdf_resolution)
+        elif cfg.meshing == "density":
+            mesh = density_mesh(gk["means"], gk["scales"], gk["opacities"])
+        else:
+            raise ValueError(f"EvalConfig.meshing must be 'tsdf' or 'density', got "
+                             f"{cfg.meshing!r}")
+        pts = sample_surface(mesh, cfg.n_points, seed=int(rng.integers(1 << 30)))
+        if pts.shape[0] == 0:  # nothing fused (e.g. a sliver): fall back to the centres
+            pts = gk["means"]
+        out.append(pts)
+    return out
+
+
+def evaluate_reconstruction(recon: Reconstruction, example: dict,
+                            cfg: EvalConfig = EvalConfig(), eps2d: float = 0.3,
+                            gt_meshes: Callable | None = None) -> dict:
+    """Metrics of one reconstruction against its eval example (see module docstring).
+
+    gt_meshes: state -> list[trimesh] per GT link in the canonical frame (default:
+      `data.pipeline.gt_part_meshes` when the example names its object folder).
+    """
+    rng = np.random.default_rng(cfg.seed)
+    gts = gt_joints(example)
+    preds = [JointSpec(p.joint_type, np.asarray(p.axis), np.asarray(p.pivot))
+             for p in recon.parts]
+    m = match_parts(preds, [j for _, j in gts])
+    rev = [i for i, (_, j) in enumerate(gts) if j.joint_type == 1]
+    res = dict(
+        n_gt=len(gts), n_pred=len(preds), count_ok=len(gts) == len(preds),
+        unmatched_gt=len(m.unmatched_gt), unmatched_pred=len(m.unmatched_pred),
+        ang=float(np.mean(m.ang)) if gts else float("nan"),
+        pos=float(np.mean(m.pos[rev])) if rev else float("nan"),
+        ang_per_part=m.ang.tolist(), pos_per_part=m.pos.tolist(),
+        warnings=[p.warning for p in recon.parts if p.warning])
+    S = int(example["target_images"].shape[0])
+    ps, ss = [], []
+    cd = {"cd_s": [], "cd_m": [], "cd_w": []}
+    if gt_meshes is None and cfg.geometry and "object_dir" in example:
+        from artsplat_jax.data.pipeline import gt_part_meshes
+
+        def gt_meshes(s):
+            return gt_part_meshes(example, s)
+    for s in range(S):
+        g = articulate_to(recon, float(s))
+        text, tK = example["target_extrinsics"][s], example["target_intrinsics"][s]
+        r = render_gaussians(g, text, tK, recon.height, recon.width, eps2d=eps2d)
+        ps += psnr(r["color"], example["target_images"][s]).tolist()
+        ss += ssim(r["color"], example["target_images"][s]).tolist()
+        if not (cfg.geometry and gt_meshes is not None):
+            continue
+        cams = (np.concatenate([example["extrinsics"][s], text]),
+                np.concatenate([example["intrinsics"][s], tK]))
+        pred_pts = _part_points(recon, g, s, cams, cfg, eps2d, rng)
+        gt_m = gt_meshes(s)
+        gt_pts = [sample_surface(mm, cfg.n_points, seed=int(rng.integers(1 << 30)))
+                  for mm in gt_m]
+        whole = np.concatenate(pred_pts)
+        cd["cd_s"].append(chamfer(pred_pts[0], gt_pts[0]))
+        gt_whole = np.concatenate([p for p in gt_pts if len(p)])
+        cd["cd_w"].append(chamfer(whole, gt_whole))
+        pred_of_gt = {j: i for i, j in m.pairs}
+        per = []
+        for gi, (k, _) in enumerate(gts):
+            if k >= len(gt_pts) or len(gt_pts[k]) == 0:
+                continue
+            src = pred_pts[pred_of_gt[gi] + 1] if gi in pred_of_gt else whole
+            per.append(chamfer(src, gt_pts[k]))
+        if per:
+            cd["cd_m"].append(float(np.nanmean(per)))
+    res.update(psnr=float(np.mean(ps)), ssim=float(np.mean(ss)),
+               psnr_per_view=[float(x) for x in ps])
+    for k, v in cd.items():
+        res[k] = float(np.nanmean(v)) if v else float("nan")
+    return res
+
+
+def aggregate(results: list) -> dict:
+    """Means per split ("single-joint": 1 GT movable part, "multi-joint": >= 2, "all")."""
+    splits = {"single-joint": [r for r in results if r["n_gt"] == 1],
+              "multi-joint": [r for r in results if r["n_gt"] >= 2], "all": list(results)}
+    out = {}
+    for name, rs in splits.items():
+        if not rs:
+            continue
+        agg = {"objects": len(rs),
+               "count_accuracy": float(np.mean([r["count_ok"] for r in rs]))}
+        for key in METRICS + ("time_reconstruct", "time_eval"):
+            vals = np.array([r.get(key, np.nan) for r in rs], float)
+            agg[key] = float(np.nanmean(vals)) if np.isfinite(vals).any() else float("nan")
+        out[name] = agg
+    return out
+
+
+def evaluate_split(examples, reconstruct_fn: Callable, cfg: EvalConfig = EvalConfig(),
+                   progress: bool = True) -> dict:
+    """Evaluate every example: reconstruct_fn(example) -> (Reconstruction, eps2d).
+
+    examples: iterable of eval examples (dicts). Returns dict(objects=[per-object results],
+    aggregates=aggregate(...)). Timing: reconstruct (forward + post-processing) and eval apart.
+    """
+    from tqdm import tqdm
+
+    results = []
+    for ex in tqdm(examples, disable=not progress, desc="evaluate", unit="obj"):
+        t0 = time.perf_counter()
+        recon, eps2d = reconstruct_fn(ex)
+        t1 = time.perf_counter()
+        r = evaluate_reconstruction(recon, ex, cfg, eps2d=eps2d)
+        r.update(name=str(ex.get("object_name", len(results))), time_reconstruct=t1 - t0,
+                 time_eval=time.perf_counter() - t1, message=recon.message)
+        results.append(r)
+    return dict(objects=results, aggregates=aggregate(results))
