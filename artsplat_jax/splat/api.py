@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from artsplat_jax.splat import native
 from artsplat_jax.splat.composite import PIXELS, CompositeConfig, composite
 from artsplat_jax.splat.projection import project_gaussians, view_directions
 from artsplat_jax.splat.sh import sh_degree_from_coeffs, sh_to_color
@@ -24,7 +25,8 @@ from artsplat_jax.splat.tiles import TILE, TileGrid, bin_instances, tile_grid, t
 # images of pretrained weights identical to the reference. (INRIA and gsplat >= 2026 use 0.99.)
 DEFAULT_MAX_ALPHA = 0.999
 _STATIC = ("height", "width", "max_alpha", "antialiased", "capacity", "tile_capacity", "near",
-           "far", "eps2d", "sh_degree", "chunk", "tiles_per_group")
+           "far", "eps2d", "sh_degree", "chunk", "tiles_per_group", "backend")
+BACKENDS = ("auto", "xla", "native")
 
 
 @struct.dataclass
@@ -59,6 +61,18 @@ def default_buckets(n: int, num_cameras: int, grid: TileGrid) -> tuple[int, int]
     tiles = num_cameras * grid.num_tiles
     tile_capacity = min(capacity, bucket(4 * capacity // tiles, 256))
     return capacity, tile_capacity
+
+
+def resolve_backend(backend: str) -> str:
+    """"auto" -> "native" when JAX runs on CPU and the native kernel is available, else "xla"."""
+    if backend not in BACKENDS:
+        raise ValueError(f"splat: backend={backend!r}; expected one of {BACKENDS}")
+    if backend == "auto":
+        return "native" if jax.default_backend() == "cpu" and native.available() else "xla"
+    if backend == "native" and not native.available():
+        raise ValueError("splat: backend='native' requested but the native CPU compositor "
+                         "could not be built (see the warning); use backend='xla'")
+    return backend
 
 
 def _check_inputs(fn, means, quats, scales, opacities, sh, viewmats, Ks, height, width,
@@ -134,7 +148,7 @@ def render_views(means, quats, scales, opacities, sh, viewmats, Ks, height: int,
                  antialiased: bool = False, capacity: int | None = None,
                  tile_capacity: int | None = None, near: float = 0.01, far: float = 1e10,
                  eps2d: float = 0.3, sh_degree: int | None = None, chunk: int = 32,
-                 tiles_per_group: int = 64) -> RenderResult:
+                 tiles_per_group: int = 64, backend: str = "auto") -> RenderResult:
     """Render one set of Gaussians from C cameras in one call (one binning, one sort).
 
     Args:
@@ -147,7 +161,9 @@ def render_views(means, quats, scales, opacities, sh, viewmats, Ks, height: int,
       capacity: static number of (tile, Gaussian) pair slots over all C cameras;
       tile_capacity: static per-tile list bound. None = `default_buckets` (a guess).
       near, far: camera-z culling; eps2d: 2D dilation in px^2; sh_degree: evaluate a lower
-      degree than stored. chunk, tiles_per_group: compositor scheduling (speed only).
+      degree than stored. chunk, tiles_per_group: XLA compositor scheduling (speed only).
+      backend: "xla" (lockstep scan, any platform), "native" (C++ CPU kernel through the XLA
+      FFI: dynamic per-tile loops, same results) or "auto" (native on CPU when it builds).
     Returns:
       `RenderResult` with leading [C]. `overflow` is True (for every camera) when either buffer
       was too small; `n_pairs` / `max_tile_count` are exact regardless, so the next bucket is known.
@@ -169,11 +185,12 @@ def render_views(means, quats, scales, opacities, sh, viewmats, Ks, height: int,
         raise ValueError(f"splat.render_views: capacity={capacity} and tile_capacity="
                          f"{tile_capacity} must be >= 1")
 
+    backend = resolve_backend(backend)
     proj, colors = _project_all(means, quats, scales, opacities, sh, viewmats, Ks, height,
                                 width, near=near, far=far, eps2d=eps2d,
                                 antialiased=antialiased, sh_degree=sh_degree)
     rects = tile_rects(proj.means2d, proj.radii, grid)                    # [C, N, 4]
-    binning = bin_instances(rects, proj.depths, grid, capacity, tile_capacity)
+    binning = bin_instances(rects, proj.depths, grid, capacity, tile_capacity, backend)
 
     # Instance rows (camera-major) plus one zero sentinel column for padding slots.
     rows = jnp.concatenate([
@@ -183,7 +200,7 @@ def render_views(means, quats, scales, opacities, sh, viewmats, Ks, height: int,
     feats = jnp.concatenate([rows, jnp.zeros((1, rows.shape[1]), dtype)], 0).T  # [10, CN+1]
     ox, oy = _tile_origins(grid, c, dtype)
     cfg = CompositeConfig(max_alpha=float(max_alpha), chunk=int(chunk),
-                          tiles_per_group=int(tiles_per_group))
+                          tiles_per_group=int(tiles_per_group), backend=backend)
     acc, trans = composite(feats, binning.table, binning.counts, ox, oy, cfg)
 
     acc_img = _lanes_to_image(acc, grid, c)                                # [4, C, H, W]
