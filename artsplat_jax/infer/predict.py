@@ -1,8 +1,10 @@
 """The model path: load a checkpoint, run the jitted forward, post-process into a Reconstruction.
 
-Checkpoint format read by `load_model` (written by `save_model`): a folder with
-  config.json   the ModelConfig fields (JSON; lists become tuples)
-  params.npz    one array per parameter, keyed by its '/'-joined path (`model.flat_params`)
+Checkpoint formats read by `load_model`, a folder with either
+  * model_config.json + params/  the orbax checkpoint of `model.weights.save_params` (what
+    `artsplat convert-weights` writes), or
+  * config.json + params.npz     the ModelConfig fields (JSON) and one array per parameter keyed
+    by its '/'-joined path (`model.flat_params`), written by `save_model` (no orbax needed).
 The bundled tiny checkpoint lives in `artsplat_jax/assets/tiny/` (`DEFAULT_CHECKPOINT`).
 """
 
@@ -74,14 +76,21 @@ def load_model(path=None) -> LoadedModel:
     from artsplat_jax import model as model_lib
 
     path = DEFAULT_CHECKPOINT if path is None else Path(path)
+    if (path / "model_config.json").is_file() and (path / "params").is_dir():
+        from artsplat_jax.model import weights
+
+        cfg = weights.load_config(path)
+        graphdef, params = weights.load_params(path, cfg)
+        return LoadedModel(cfg=cfg, graphdef=graphdef, params=params, path=path)
     missing = [n for n in ("config.json", "params.npz") if not (path / n).is_file()]
     if missing:
         hint = (" The bundled tiny checkpoint has not been trained and shipped yet; pass a "
                 "checkpoint with --checkpoint, or run with --oracle."
                 if path == DEFAULT_CHECKPOINT else "")
         raise MissingCheckpointError(f"checkpoint {path}: missing {', '.join(missing)} (a "
-                                     "checkpoint is a folder with config.json and params.npz, "
-                                     f"see artsplat_jax.infer.predict.save_model).{hint}")
+                                     "checkpoint is a folder with config.json + params.npz, or "
+                                     "model_config.json + params/ from convert-weights)."
+                                     f"{hint}")
     fields = {k: _tuplify(v) for k, v in json.loads((path / "config.json").read_text()).items()}
     known = {f.name for f in dataclasses.fields(model_lib.ModelConfig)}
     cfg = model_lib.ModelConfig(**{k: v for k, v in fields.items() if k in known})

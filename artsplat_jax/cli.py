@@ -1,0 +1,244 @@
+"""The `artsplat` command: reconstruct, evaluate, data, convert-weights, demo.
+
+  artsplat reconstruct INPUT_DIR --out OUT           # INPUT_DIR/<state>/<images>
+  artsplat reconstruct --images a.png b.png c.png d.png --states A A B B --out OUT
+  artsplat evaluate --data ROOT (--oracle | --checkpoint CKPT) --out OUT
+  artsplat data --out ROOT --test 20                 # = python -m artsplat_jax.data.build
+  artsplat convert-weights --input vggt.safetensors --output CKPT
+  artsplat demo --out OUT [--oracle]
+Each sub-command has --help.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["main", "build_parser"]
+
+
+def _err(msg: str) -> int:
+    print(f"artsplat: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def _post_config(args):
+    from artsplat_jax.infer.reconstruction import PostConfig
+
+    return PostConfig(voxel_size=None if args.voxel_size <= 0 else args.voxel_size)
+
+
+def _print_parts(recon) -> None:
+    if recon.message:
+        print(recon.message)
+    for p in recon.parts:
+        vals = ", ".join("nan" if not np.isfinite(v) else f"{v:.4g}" for v in p.values)
+        unit = "rad" if p.joint_type == 1 else "norm. units"
+        print(f"  part {p.index}: {p.type_name:9s} axis {np.round(p.axis, 3).tolist()} "
+              f"values [{vals}] {unit}, confidence {p.confidence:.2f}, {p.support} Gaussians")
+        if p.warning:
+            print(f"    WARNING: {p.warning}")
+
+
+def cmd_reconstruct(args) -> int:
+    from tqdm import tqdm
+
+    from artsplat_jax.infer import export, images as img_io, predict
+
+    steps = tqdm(total=4, desc="reconstruct", unit="step", disable=args.no_progress)
+    model = predict.load_model(args.checkpoint)
+    size = args.size or int(model.cfg.img_size)
+    steps.update(1)
+    if args.images:
+        if not args.states:
+            return _err("--images needs --states (one state label per image)")
+        images, files = img_io.load_labelled_images(args.images, args.states, size)
+    else:
+        if not args.input:
+            return _err("give an input folder (one sub-folder per state) or --images/--states")
+        images, files = img_io.load_state_folders(args.input, size)
+    steps.update(1)
+    recon, _ = predict.reconstruct_images(model, images, _post_config(args))
+    steps.update(1)
+    written = export.export_all(args.out, recon, images=images, files=files,
+                                gifs=not args.no_gifs)
+    steps.update(1)
+    steps.close()
+    print(f"{recon.num_gaussians} Gaussians, {len(recon.parts)} moving part(s); "
+          f"post-processing {recon.timings['total']:.2f} s, forward {recon.timings['forward']:.2f} s")
+    _print_parts(recon)
+    print(f"wrote {len(written)} outputs to {args.out} (joints.json, cameras.json, PLYs, URDF, ...)")
+    return 0
+
+
+def _oracle_fn():
+    from artsplat_jax.infer.oracle import ORACLE_EPS2D, ORACLE_POST, oracle_predictions
+    from artsplat_jax.infer.reconstruction import postprocess
+
+    return lambda ex: (postprocess(oracle_predictions(ex), ORACLE_POST), ORACLE_EPS2D)
+
+
+def _model_fn(checkpoint, post):
+    from artsplat_jax.infer import predict
+
+    model = predict.load_model(checkpoint)
+    return lambda ex: (predict.reconstruct_images(model, ex["images"], post)[0], 0.3)
+
+
+def cmd_evaluate(args) -> int:
+    from artsplat_jax.data import store
+    from artsplat_jax.data.pipeline import load_eval_example
+    from artsplat_jax.eval.protocol import EvalConfig, evaluate_split
+    from artsplat_jax.eval.report import markdown_table, write_report
+
+    names = store.read_manifest(args.data)["splits"].get(args.split, [])
+    if not names:
+        return _err(f"dataset {args.data} has no objects in split {args.split!r}")
+    names = names[: args.limit] if args.limit else names
+    fn = _oracle_fn() if args.oracle else _model_fn(args.checkpoint, _post_config(args))
+    examples = (load_eval_example(args.data, n, args.split) for n in names)
+    cfg = EvalConfig(meshing=args.meshing, geometry=not args.no_geometry)
+    res = evaluate_split(examples, fn, cfg, progress=not args.no_progress)
+    label = "oracle" if args.oracle else f"model {args.checkpoint or 'bundled tiny'}"
+    paths = write_report(args.out, res, label, meta=dict(
+        data=str(args.data), split=args.split, objects=len(names), meshing=args.meshing,
+        date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())))
+    print(markdown_table(res["aggregates"], label))
+    print(f"wrote {paths['json']} and {paths['markdown']}")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from artsplat_jax.data import build
+    from artsplat_jax.data.pipeline import load_eval_example
+    from artsplat_jax.eval.protocol import evaluate_reconstruction, EvalConfig
+    from artsplat_jax.infer import export, predict
+
+    post = _post_config(args)
+    if args.oracle:
+        fn = _oracle_fn()
+    else:
+        try:
+            fn = _model_fn(args.checkpoint, post)
+        except predict.MissingCheckpointError as e:
+            return _err(f"{e}\n  (try: artsplat demo --oracle)")
+    out = Path(args.out)
+    root = out / "dataset"
+    print(f"generating a procedural {args.category} (seed {args.seed}) and rendering 2 states x "
+          f"(4 input + 12 target) views at {args.size}^2 ...")
+    argv = ["--out", str(root), "--test", "1", "--categories", args.category, "--seed",
+            str(args.seed), "--size", str(args.size), "--workers", "1"]
+    if args.no_progress:
+        argv.append("--no-progress")
+    if build.main(argv) != 0:
+        return _err(f"building the demo object failed (see {root}/errors.json)")
+    ex = load_eval_example(root, 0)
+    t0 = time.perf_counter()
+    recon, eps2d = fn(ex)
+    t_rec = time.perf_counter() - t0
+    print(f"reconstructed {recon.num_gaussians} Gaussians in {t_rec:.2f} s "
+          f"({'oracle' if args.oracle else 'model'})")
+    _print_parts(recon)
+    export.export_all(out, recon, images=ex["images"], rbar=float(ex["rbar"]),
+                      gifs=not args.no_gifs)
+    res = evaluate_reconstruction(recon, ex, EvalConfig(geometry=False), eps2d=eps2d)
+    print(f"joint errors vs ground truth: {res['n_pred']} parts found of {res['n_gt']}; "
+          f"Ang per GT part {np.round(res['ang_per_part'], 3).tolist()} deg, "
+          f"Pos {np.round(res['pos_per_part'], 4).tolist()} (normalized units)")
+    print(f"target-view PSNR {res['psnr']:.2f} dB, SSIM {res['ssim']:.3f}")
+    (out / "demo_metrics.json").write_text(json.dumps(res, indent=1, default=float))
+    print(f"outputs in {out}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="artsplat", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog=__doc__.split("\n\n", 1)[1])
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    def common(sp):
+        sp.add_argument("--voxel-size", type=float, default=0.003,
+                        help="merge voxel in normalized units (<= 0: no merge; default 0.003)")
+        sp.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+    r = sub.add_parser("reconstruct", help="images of >= 2 states -> articulated Gaussians + exports",
+                       description="Reconstruct an articulated object from images of >= 2 "
+                       "states (any size; resized/cropped as VGGT does). Writes per-state PLYs, "
+                       "joints.json, cameras.json, a URDF with meshes, GIFs and axis PNGs.")
+    r.add_argument("input", nargs="?", help="folder with one sub-folder of images per state")
+    r.add_argument("--images", nargs="+", help="image files (instead of a folder)")
+    r.add_argument("--states", nargs="+", help="a state label per --images file")
+    r.add_argument("--out", required=True, help="output folder")
+    r.add_argument("--checkpoint", default=None, help="checkpoint folder (default: bundled tiny)")
+    r.add_argument("--size", type=int, default=None, help="input width (default: model's)")
+    r.add_argument("--no-gifs", action="store_true", help="skip the sweep/orbit GIFs")
+    common(r)
+    r.set_defaults(fn=cmd_reconstruct)
+
+    e = sub.add_parser("evaluate", help="the paper's metrics on a dataset split",
+                       description="Evaluate on the eval-layout split of a dataset built with "
+                       "`artsplat data` (model or oracle); writes results.json / results.md.")
+    e.add_argument("--data", required=True, help="dataset root")
+    e.add_argument("--split", default="test")
+    g = e.add_mutually_exclusive_group()
+    g.add_argument("--oracle", action="store_true", help="GT depth/cameras/joint maps")
+    g.add_argument("--checkpoint", default=None, help="checkpoint folder (default: bundled tiny)")
+    e.add_argument("--limit", type=int, default=0, help="first N objects only")
+    e.add_argument("--meshing", choices=("tsdf", "density"), default="tsdf",
+                   help="how surfaces for Chamfer distances come from the Gaussians")
+    e.add_argument("--no-geometry", action="store_true", help="skip Chamfer distances")
+    e.add_argument("--out", required=True, help="report folder")
+    common(e)
+    e.set_defaults(fn=cmd_evaluate)
+
+    d = sub.add_parser("demo", help="procedural object -> reconstruction -> exports + errors",
+                       description="Generate a procedural object, render 2 x 4 input views, "
+                       "reconstruct with the bundled tiny checkpoint (or --oracle), write the "
+                       "outputs and print the joint errors.")
+    d.add_argument("--out", default="artsplat_demo", help="output folder")
+    d.add_argument("--category", default="cabinet")
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--size", type=int, default=112, help="image size (multiple of 14)")
+    d.add_argument("--oracle", action="store_true", help="use GT instead of the model")
+    d.add_argument("--checkpoint", default=None, help="checkpoint folder (default: bundled tiny)")
+    d.add_argument("--no-gifs", action="store_true")
+    common(d)
+    d.set_defaults(fn=cmd_demo)
+
+    sub.add_parser("data", help="build datasets (artsplat data --help)", add_help=False)
+    sub.add_parser("convert-weights", help="VGGT/AnySplat weights -> checkpoint "
+                   "(artsplat convert-weights --help)", add_help=False)
+    return p
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # Delegated commands parse their own arguments (and --help).
+    if argv and argv[0] == "data":
+        from artsplat_jax.data import build
+
+        return int(build.main(argv[1:]) or 0)
+    if argv and argv[0] == "convert-weights":
+        from artsplat_jax.model import weights
+
+        return int(weights.main(argv[1:]) or 0)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "fn", None):
+        parser.print_help()
+        return 1
+    try:
+        return int(args.fn(args) or 0)
+    except (ValueError, FileNotFoundError) as e:
+        return _err(str(e))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
