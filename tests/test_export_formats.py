@@ -101,3 +101,15 @@ def test_sweep_and_orbit_gifs(recon, tmp_path):
     assert np.abs(frames[0].astype(int) - frames[1].astype(int)).sum() > 0  # the door moved
     p = export.write_orbit_gif(tmp_path / "orbit.gif", recon, n=2)
     assert iio.imread(p, index=None).shape[0] == 2
+
+
+def test_orbit_cameras_look_at_the_object_upright(recon):
+    exts, Ks = export.orbit_cameras(recon, n=4, elevation_deg=0.0)
+    centre = np.median(recon.means, 0)
+    up = -recon.extrinsics[0, 0, 1, :3]  # camera 0's up in the world (OpenCV y is down)
+    for e in exts:
+        assert np.isclose(np.linalg.det(e[:, :3]), 1.0, atol=1e-5)
+        pc = e[:, :3] @ centre + e[:, 3]
+        np.testing.assert_allclose(pc[:2], 0.0, atol=1e-5)   # centre on the optical axis
+        assert pc[2] > 0
+        np.testing.assert_allclose(-e[1, :3], up, atol=1e-5)  # same up as camera 0, no roll

@@ -265,7 +265,7 @@ def orbit_cameras(recon: Reconstruction, n: int = 24, elevation_deg: float = 20.
         eye = center + radius * (np.cos(el) * d + np.sin(el) * up)
         f = center - eye
         f /= np.linalg.norm(f)
-        r = np.cross(f, -up)
+        r = np.cross(f, up)  # OpenCV: x right = forward x up, y down = forward x right
         r /= max(np.linalg.norm(r), 1e-9)
         dn = np.cross(f, r)
         R = np.stack([r, dn, f])
