@@ -138,3 +138,16 @@ def test_dpt_pos_embed_layout():
   assert np.abs(pe[0, :, :4] - pe[1, :, :4]).max() < 1e-7
   assert np.abs(pe[:, 0, 4:] - pe[:, 2, 4:]).max() < 1e-7
   assert np.abs(pe).max() <= 0.1 + 1e-7
+
+
+def test_aa_bicubic_matches_pil():
+  """PyTorch's antialiased bicubic was ported from PIL's resampler (a = −0.5, widened support,
+  renormalized taps), so PIL on float images is an independent reference for the DINO
+  pos-embed resize: 37×37 -> 32×32 (448 px inputs) and an upsampling case."""
+  from PIL import Image
+  rng = np.random.default_rng(4)
+  g = rng.normal(size=(37, 37)).astype(np.float32)
+  for (oh, ow) in [(32, 32), (40, 23)]:
+    ref = np.asarray(Image.fromarray(g, mode="F").resize((ow, oh), Image.BICUBIC))
+    ours = np.asarray(resize_pos_embed(jnp.asarray(g)[..., None], oh, ow))[..., 0]
+    np.testing.assert_allclose(ours, ref, atol=1e-5)
