@@ -1,7 +1,7 @@
 """Ablation: tiny stage 1 without L_consist and L_smooth (the joint map's structural terms).
 
   python train.py --config=configs/ablation_no_consist_smooth.py --workdir=runs/abl_no_cs \
-      --config.data.root=data_cache/procedural_train
+     
 """
 
 from configs import tiny_stage1

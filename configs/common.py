@@ -22,7 +22,7 @@ def base_config():
 
   # --- data (the training example of docs/INTERFACES.md)
   c.data = ml_collections.ConfigDict()
-  c.data.kind = "store"                 # "store" (on-disk dataset) or "synthetic"
+  c.data.kind = "store"                 # "store" (built dataset), "procedural" or "synthetic"
   c.data.root = ""                      # store directory
   c.data.batch_size = 1                 # objects per global batch (paper: 1 object of 8 images)
   c.data.states = 2
@@ -30,10 +30,11 @@ def base_config():
   c.data.height = 448
   c.data.width = 448
   c.data.max_parts = 7
-  c.data.num_examples = 64              # synthetic only
-  c.data.num_val_examples = 4           # synthetic only
+  c.data.num_examples = 64              # synthetic / procedural: objects in the train split
+  c.data.num_val_examples = 4           # synthetic / procedural: objects in the val split
   c.data.seed = 0
   c.data.num_threads = 2
+  c.data.num_workers = 0                # grain worker processes (spawned; 0 = in-process)
   c.data.prefetch = 2
 
   # --- mesh: data × fsdp (Auto axes; see artsplat_jax/train/sharding.py)

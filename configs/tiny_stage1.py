@@ -1,7 +1,11 @@
 """Tiny stage 1 on 2 CPU cores: 112×112, S=2 states × V=4 views, batch 1 object, no rendering.
 
-  python train.py --config=configs/tiny_stage1.py --workdir=runs/tiny_stage1 \
-      --config.data.root=data_cache/procedural_train
+  python train.py --config=configs/tiny_stage1.py --workdir=runs/tiny_stage1
+
+Data: the procedural store built by
+  python -m artsplat_jax.data.build --out /work/data_cache/proc112 --size 112 ...
+(`--config.data.root=...` to point elsewhere; `:synthetic` for shapes-only data;
+`--config.data.kind=procedural` renders objects on the fly instead).
 
 Trains the tiny model (width 128, 4 AA layers, conv patch embed; every group trainable: there
 are no pretrained weights at this size) from scratch with the paper's losses. Expect the total
@@ -17,6 +21,7 @@ def get_config(arg=None):
   c.model.preset = "tiny"
   c.data.height = c.data.width = 112
   c.data.batch_size = 1
+  c.data.root = "/work/data_cache/proc112"
   c.optim.warmup_steps = 100
   c.optim.lr = 3e-4          # from scratch at tiny width: the paper's 1e-4 is for LoRA fine-tuning
   c.optim.end_lr = 3e-5

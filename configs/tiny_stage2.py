@@ -2,7 +2,7 @@
 articulation and the rasterizer.
 
   python train.py --config=configs/tiny_stage2.py --workdir=runs/tiny_stage2 \
-      --config.train.init_from=runs/tiny_stage1 --config.data.root=data_cache/procedural_train
+      --config.train.init_from=runs/tiny_stage1
 
 Needs the LPIPS weights (`python -m artsplat_jax.losses.lpips convert ...`; the trainer says how).
 """

@@ -1,0 +1,40 @@
+"""Shared by tests/test_train_*.py: the smoke config and a direct (non-CLI) step runner."""
+
+import pathlib
+import sys
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+  sys.path.insert(0, str(ROOT))  # configs/ lives at the repo root, next to train.py
+
+from configs import smoke  # noqa: E402
+
+
+def smoke_config(**overrides):
+  c = smoke.get_config()
+  c.train.eval_every = 0
+  for k, v in overrides.items():
+    node = c
+    *path, last = k.split(".")
+    for p in path:
+      node = node[p]
+    node[last] = v
+  return c
+
+
+def run_steps(config, mesh, n, *, start_batch=0):
+  """Build on `mesh`, run n steps on the synthetic train stream; -> (setup, state, [metrics])."""
+  import jax
+  from artsplat_jax.train import data as data_lib
+  from artsplat_jax.train import loop
+  from artsplat_jax.train import sharding as sh
+  setup = loop.build(config, mesh)
+  it = data_lib.make_iterator(config.data, "train", process_index=0, process_count=1)
+  for _ in range(start_batch):
+    next(it)
+  state, out = setup.state, []
+  for _ in range(n):
+    batch = jax.tree.map(lambda x: jax.device_put(x, setup.batch_sharding), next(it))
+    state, m = setup.step_fn(state, batch, None)
+    out.append(jax.device_get(m))
+  return setup, state, out
