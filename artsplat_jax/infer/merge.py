@@ -54,7 +54,7 @@ def voxel_keys(points: np.ndarray, voxel_size: float) -> np.ndarray:
 
 def voxel_merge(
     points: np.ndarray,
-    features: np.ndarray,
+    features,
     conf: np.ndarray,
     voxel_size: float = 0.003,
     group: np.ndarray | None = None,
@@ -69,7 +69,8 @@ def voxel_merge(
 
     Args:
       points: [N, 3] float positions (canonical normalized world in this project).
-      features: [N, F] float per-point features.
+      features: [N, F] float per-point features, or a list of [N, F_i] arrays (merged with the
+        same weights; avoids concatenating large arrays).
       conf: [N] float merge-confidence logits.
       voxel_size: voxel edge length in the units of `points` (DESIGN: 0.003 normalized units).
       group: [N] int, points of different groups never merge (default: all in group 0).
@@ -78,13 +79,15 @@ def voxel_merge(
       MergeResult. Voxels are ordered by (group, key); `source` maps each input point to its voxel.
     """
     points = np.asarray(points)
-    features = np.asarray(features)
+    as_list = isinstance(features, (list, tuple))
+    feats = [np.asarray(f) for f in features] if as_list else [np.asarray(features)]
     conf = np.asarray(conf)
     if points.ndim != 2 or points.shape[-1] != 3:
         raise ValueError(f"voxel_merge: points must be [N, 3], got {points.shape}")
     n = points.shape[0]
-    if features.ndim != 2 or features.shape[0] != n:
-        raise ValueError(f"voxel_merge: features must be [N={n}, F], got {features.shape}")
+    for f in feats:
+        if f.ndim != 2 or f.shape[0] != n:
+            raise ValueError(f"voxel_merge: features must be [N={n}, F], got {f.shape}")
     if conf.shape != (n,):
         raise ValueError(f"voxel_merge: conf must be [N={n}], got {conf.shape}")
     group = np.zeros(n, np.int64) if group is None else np.asarray(group, np.int64)
@@ -100,11 +103,10 @@ def voxel_merge(
         keep &= valid
     idx = np.flatnonzero(keep)
     source = np.full(n, -1, np.int64)
-    f_dim = features.shape[1]
     if idx.size == 0:
-        return MergeResult(
-            np.zeros((0, 3), points.dtype), np.zeros((0, f_dim), features.dtype),
-            np.zeros(0, np.int32), np.zeros(0, np.int32), source)
+        empty = [np.zeros((0, f.shape[1]), f.dtype) for f in feats]
+        return MergeResult(np.zeros((0, 3), points.dtype), empty if as_list else empty[0],
+                           np.zeros(0, np.int32), np.zeros(0, np.int32), source)
 
     keys = voxel_keys(points[idx], voxel_size)
     keys -= keys.min(0)
@@ -130,15 +132,21 @@ def voxel_merge(
     denom = np.add.reduceat(e, starts) + 1e-6
     w = (e / denom[seg]).astype(np.float32)
 
-    # Rows are voxels, columns the kept points; CSR straight from the sorted order (no COO sort).
+    # Rows are voxels, columns the original point indices (kept ones only), CSR straight from
+    # the sorted order: no COO sort and no gathered copy of the (large) feature arrays.
     indptr = np.append(starts, order.size).astype(np.int64)
-    wmat = scipy.sparse.csr_matrix((w, order, indptr), shape=(m, idx.size))
-    merged_points = np.asarray(wmat @ points[idx].astype(np.float32))
-    merged_feat = np.asarray(wmat @ features[idx].astype(np.float32))
+    wmat = scipy.sparse.csr_matrix((w, idx[order], indptr), shape=(m, n))
+
+    def apply(x):
+        x = x if x.dtype == np.float32 else x.astype(np.float32)
+        return np.asarray(wmat @ x)
+
+    merged_points = apply(points)
+    merged = [apply(f) for f in feats]
     counts = np.diff(indptr).astype(np.int32)
     src_kept = np.empty(idx.size, np.int64)
     src_kept[order] = seg
     source[idx] = src_kept
     return MergeResult(
-        points=merged_points, features=merged_feat,
+        points=merged_points, features=merged if as_list else merged[0],
         group=g[order][starts].astype(np.int32), count=counts, source=source)

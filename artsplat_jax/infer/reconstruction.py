@@ -145,18 +145,17 @@ def postprocess(
         k = sh.shape[-2]
         feats = np.concatenate([quats, np.asarray(_get(g, "scales"), np.float32).reshape(n, 3),
                                 opac[:, None], sh.reshape(n, k * 3)], -1)
-    f_dim = feats.shape[1]
-    allf = np.concatenate([feats[keep], jm.reshape(n, 11)[keep]], -1)
-    pts = means.reshape(n, 3)[keep]
-    st = state[keep]
+    jm_flat = jm.reshape(n, 11)
     t1 = time.perf_counter()
     if config.voxel_size is None:
-        m_pts, m_feat, m_state = pts, allf, st
+        m_pts, m_state = means.reshape(n, 3)[keep], state[keep]
+        gfeat, m_jm = feats[keep], jm_flat[keep]
     else:
-        res = voxel_merge(pts, allf, conf[keep], config.voxel_size, group=st)
-        m_pts, m_feat, m_state = res.points, res.features, res.group
+        res = voxel_merge(means.reshape(n, 3), [feats, jm_flat], conf, config.voxel_size,
+                          group=state, valid=keep)
+        m_pts, m_state = res.points, res.group
+        gfeat, m_jm = res.features
     t2 = time.perf_counter()
-    gfeat, m_jm = m_feat[:, :f_dim], m_feat[:, f_dim:]
     if use_raw:
         act = raw_to_gaussians(gfeat)
         quats = _normalize_quats(np.asarray(act["quats"], np.float32))
