@@ -43,9 +43,22 @@ def _cpu_flags() -> str:
     return platform.processor()
 
 
+_FLAGS = ["-O3", "-march=native", "-std=c++17", "-shared", "-fPIC", "-pthread",
+          # No errno / FP-trap semantics: lets GCC if-convert and vectorise the 16-lane pixel
+          # loops. Neither changes any IEEE result (unlike -ffast-math).
+          "-fno-math-errno", "-fno-trapping-math"]
+if platform.machine().lower() in ("x86_64", "amd64"):
+    _FLAGS.append("-mprefer-vector-width=512")  # one 16-float row per AVX-512 register
+
+
+def _extra_flags() -> list[str]:
+    return os.environ.get("ARTSPLAT_CXXFLAGS", "").split()
+
+
 def _library_path() -> Path:
     key = hashlib.sha256()
     key.update(_SRC.read_bytes())
+    key.update(" ".join(_FLAGS + _extra_flags()).encode())
     key.update(jax.__version__.encode())
     key.update(_cpu_flags().encode())
     key.update(platform.machine().encode())
@@ -61,8 +74,7 @@ def _build(out: Path) -> None:
     # Build into a temporary file and rename: concurrent processes never load a partial file.
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
     os.close(fd)
-    cmd = [cxx, "-O3", "-march=native", "-std=c++17", "-shared", "-fPIC", "-pthread",
-           "-fno-math-errno", f"-I{jax.ffi.include_dir()}", str(_SRC), "-o", tmp]
+    cmd = [cxx, *_FLAGS, *_extra_flags(), f"-I{jax.ffi.include_dir()}", str(_SRC), "-o", tmp]
     try:
         subprocess.run(cmd, check=True, capture_output=True, text=True)
         os.replace(tmp, out)

@@ -15,6 +15,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <thread>
 #include <vector>
 
@@ -33,29 +34,6 @@ struct Consts {
   static constexpr T kAlphaMin = T(1.0) / T(255.0);
   static constexpr T kTransMin = T(1e-4);
 };
-
-// Conservative pixel box [x0, x1) x [y0, y1) (tile-local) where o exp(-sigma) >= 1/255 can hold.
-template <typename T>
-inline bool PixelBox(T mx, T my, T a, T b, T c, T o, T ox, T oy, int* x0, int* x1, int* y0,
-                     int* y1) {
-  if (!(o >= Consts<T>::kAlphaMin)) return false;
-  const T det = a * c - b * b;
-  if (!(det > T(0))) {
-    *x0 = 0; *x1 = kTile; *y0 = 0; *y1 = kTile;  // not PSD: let the per-pixel test decide
-    return true;
-  }
-  const T l2 = T(2) * std::log(o / Consts<T>::kAlphaMin) * T(1.0001) + T(1e-4);
-  const T ex = std::sqrt(l2 * c / det) + T(1);   // sqrt(2 L Sigma_xx) + 1 px margin
-  const T ey = std::sqrt(l2 * a / det) + T(1);
-  // Pixel j has centre ox + j + 0.5.
-  const T fx0 = std::floor(mx - ex - ox - T(0.5)), fx1 = std::ceil(mx + ex - ox - T(0.5)) + T(1);
-  const T fy0 = std::floor(my - ey - oy - T(0.5)), fy1 = std::ceil(my + ey - oy - T(0.5)) + T(1);
-  *x0 = static_cast<int>(std::max(T(0), std::min(T(kTile), fx0)));
-  *x1 = static_cast<int>(std::max(T(0), std::min(T(kTile), fx1)));
-  *y0 = static_cast<int>(std::max(T(0), std::min(T(kTile), fy0)));
-  *y1 = static_cast<int>(std::max(T(0), std::min(T(kTile), fy1)));
-  return *x0 < *x1 && *y0 < *y1;
-}
 
 int NumThreads(int64_t work_items) {
   int hw = static_cast<int>(std::thread::hardware_concurrency());
@@ -76,13 +54,52 @@ void ParallelFor(int64_t n, int threads, Fn fn) {
   for (auto& th : pool) th.join();
 }
 
+// exp(x) for x <= 0 written without branches or libm calls so that the 16-lane pixel loops
+// vectorise (Cephes expf: range reduction by ln 2 and a degree-6 polynomial, ~1 ulp).
+inline float ExpNeg(float x) {
+  x = std::max(x, -87.0f);
+  const float n = std::floor(x * 1.44269504088896341f + 0.5f);
+  const float r = x - n * 0.693359375f + n * 2.12194440e-4f;
+  float p = 1.9875691500e-4f;
+  p = p * r + 1.3981999507e-3f;
+  p = p * r + 8.3334519073e-3f;
+  p = p * r + 4.1665795894e-2f;
+  p = p * r + 1.6666665459e-1f;
+  p = p * r + 5.0000001201e-1f;
+  const float y = p * r * r + r + 1.0f;
+  const int32_t bits = (static_cast<int32_t>(n) + 127) << 23;
+  float scale;
+  std::memcpy(&scale, &bits, sizeof(scale));
+  return y * scale;
+}
+inline double ExpNeg(double x) { return std::exp(x); }
+
+constexpr int kNF = 4;  // composited features: RGB + depth (what render() passes)
+
+// Rows [y0, y1) of the tile that can hold alpha >= 1/255 for this entry; whole 16-pixel rows
+// are evaluated (fixed trip count -> one vector per row), pixels outside the ellipse simply
+// fail the alpha test exactly as in the XLA compositor.
+template <typename T>
+inline bool RowRange(T my, T a, T b, T c, T o, T oy, int* y0, int* y1) {
+  if (!(o >= Consts<T>::kAlphaMin)) return false;
+  const T det = a * c - b * b;
+  if (!(det > T(0))) { *y0 = 0; *y1 = kTile; return true; }
+  const T l2 = T(2) * std::log(o / Consts<T>::kAlphaMin) * T(1.0001) + T(1e-4);
+  const T ey = std::sqrt(l2 * a / det) + T(1);
+  const T fy0 = std::floor(my - ey - oy - T(0.5)), fy1 = std::ceil(my + ey - oy - T(0.5)) + T(1);
+  *y0 = static_cast<int>(std::max(T(0), std::min(T(kTile), fy0)));
+  *y1 = static_cast<int>(std::max(T(0), std::min(T(kTile), fy1)));
+  return *y0 < *y1;
+}
+
 template <typename T, ffi::DataType DT>
 ffi::Error Forward(ffi::Buffer<DT> feats, ffi::Buffer<ffi::S32> table,
                    ffi::Buffer<ffi::S32> counts, ffi::Buffer<DT> oxs, ffi::Buffer<DT> oys,
                    ffi::ResultBuffer<DT> acc, ffi::ResultBuffer<DT> trans,
                    ffi::ResultBuffer<ffi::S32> last, T max_alpha) {
   const auto fd = feats.dimensions();
-  const int64_t nrow = fd[0], ninst = fd[1], nf = nrow - kGeom;
+  const int64_t nrow = fd[0], ninst = fd[1];
+  if (nrow != kGeom + kNF) return ffi::Error::InvalidArgument("feats must have 10 rows");
   const int64_t kmax = table.dimensions()[0], nt = table.dimensions()[1];
   const T* fe = feats.typed_data();
   const int32_t* tab = table.typed_data();
@@ -94,14 +111,16 @@ ffi::Error Forward(ffi::Buffer<DT> feats, ffi::Buffer<ffi::S32> table,
   int32_t* out_last = last->typed_data();
 
   ParallelFor(nt, NumThreads(nt), [&](int, int64_t lo, int64_t hi) {
-    std::vector<T> tr(kPix), ac(nf * kPix);
-    std::vector<int32_t> ls(kPix);
-    std::vector<uint8_t> done(kPix);
+    alignas(64) T tr[kPix];
+    alignas(64) T ac[kNF][kPix];
+    alignas(64) T done[kPix];
+    alignas(64) int32_t ls[kPix];
+    alignas(64) T w16[kTile];
     for (int64_t t = lo; t < hi; ++t) {
-      std::fill(tr.begin(), tr.end(), T(1));
-      std::fill(ac.begin(), ac.end(), T(0));
-      std::fill(ls.begin(), ls.end(), -1);
-      std::fill(done.begin(), done.end(), 0);
+      std::fill(tr, tr + kPix, T(1));
+      std::fill(&ac[0][0], &ac[0][0] + kNF * kPix, T(0));
+      std::fill(done, done + kPix, T(0));
+      std::fill(ls, ls + kPix, -1);
       int n_done = 0;
       const int64_t n = std::min<int64_t>(cnt[t], kmax);
       for (int64_t k = 0; k < n && n_done < kPix; ++k) {
@@ -109,32 +128,42 @@ ffi::Error Forward(ffi::Buffer<DT> feats, ffi::Buffer<ffi::S32> table,
         if (g < 0 || g >= ninst) continue;
         const T mx = fe[0 * ninst + g], my = fe[1 * ninst + g], a = fe[2 * ninst + g],
                 b = fe[3 * ninst + g], c = fe[4 * ninst + g], o = fe[5 * ninst + g];
-        int x0, x1, y0, y1;
-        if (!PixelBox<T>(mx, my, a, b, c, o, ox[t], oy[t], &x0, &x1, &y0, &y1)) continue;
+        int y0, y1;
+        if (!RowRange<T>(my, a, b, c, o, oy[t], &y0, &y1)) continue;
+        T f[kNF];
+        for (int q = 0; q < kNF; ++q) f[q] = fe[(kGeom + q) * ninst + g];
+        const T mxo = mx - ox[t], myo = my - oy[t];
+        const int32_t k32 = static_cast<int32_t>(k);
         for (int py = y0; py < y1; ++py) {
-          const T dy = (my - oy[t]) - (T(py) + T(0.5));
-          for (int px = x0; px < x1; ++px) {
-            const int p = py * kTile + px;
-            if (done[p]) continue;
-            const T dx = (mx - ox[t]) - (T(px) + T(0.5));
+          const T dy = myo - (T(py) + T(0.5));
+          T* __restrict trp = tr + py * kTile;
+          T* __restrict dn = done + py * kTile;
+          int32_t* __restrict lp = ls + py * kTile;
+          int stops = 0;
+          for (int px = 0; px < kTile; ++px) {
+            const T dx = mxo - (T(px) + T(0.5));
             const T sigma = T(0.5) * (a * dx * dx + c * dy * dy) + b * dx * dy;
-            if (sigma < T(0)) continue;
-            const T alpha = std::min(max_alpha, o * std::exp(-sigma));
-            if (alpha < Consts<T>::kAlphaMin) continue;
-            const T t_next = tr[p] * (T(1) - alpha);
-            if (t_next <= Consts<T>::kTransMin) { done[p] = 1; ++n_done; continue; }
-            const T w = alpha * tr[p];
-            for (int64_t f = 0; f < nf; ++f) ac[f * kPix + p] += w * fe[(kGeom + f) * ninst + g];
-            tr[p] = t_next;
-            ls[p] = static_cast<int32_t>(k);
+            const T alpha = std::min(max_alpha, o * ExpNeg(-std::max(sigma, T(0))));
+            const bool ok = (sigma >= T(0)) & (alpha >= Consts<T>::kAlphaMin) & (dn[px] == T(0));
+            const T t_next = trp[px] * (T(1) - alpha);
+            const bool stop = ok & (t_next <= Consts<T>::kTransMin);
+            const bool blend = ok & !stop;
+            w16[px] = blend ? alpha * trp[px] : T(0);
+            trp[px] = blend ? t_next : trp[px];
+            dn[px] = stop ? T(1) : dn[px];
+            lp[px] = blend ? k32 : lp[px];
+            stops += stop ? 1 : 0;
           }
+          for (int q = 0; q < kNF; ++q) {
+            T* __restrict acp = ac[q] + py * kTile;
+            for (int px = 0; px < kTile; ++px) acp[px] += w16[px] * f[q];
+          }
+          n_done += stops;
         }
       }
-      std::copy(tr.begin(), tr.end(), out_t + t * kPix);
-      std::copy(ls.begin(), ls.end(), out_last + t * kPix);
-      for (int64_t f = 0; f < nf; ++f)
-        std::copy(ac.begin() + f * kPix, ac.begin() + (f + 1) * kPix,
-                  out_acc + (f * nt + t) * kPix);
+      std::copy(tr, tr + kPix, out_t + t * kPix);
+      std::copy(ls, ls + kPix, out_last + t * kPix);
+      for (int q = 0; q < kNF; ++q) std::copy(ac[q], ac[q] + kPix, out_acc + (q * nt + t) * kPix);
     }
   });
   return ffi::Error::Success();
@@ -147,7 +176,8 @@ ffi::Error Backward(ffi::Buffer<DT> feats, ffi::Buffer<ffi::S32> table,
                     ffi::Buffer<DT> g_acc, ffi::Buffer<DT> g_trans,
                     ffi::ResultBuffer<DT> d_feats, T max_alpha) {
   const auto fd = feats.dimensions();
-  const int64_t nrow = fd[0], ninst = fd[1], nf = nrow - kGeom;
+  const int64_t nrow = fd[0], ninst = fd[1];
+  if (nrow != kGeom + kNF) return ffi::Error::InvalidArgument("feats must have 10 rows");
   const int64_t kmax = table.dimensions()[0], nt = table.dimensions()[1];
   const T* fe = feats.typed_data();
   const int32_t* tab = table.typed_data();
@@ -165,64 +195,71 @@ ffi::Error Backward(ffi::Buffer<DT> feats, ffi::Buffer<ffi::S32> table,
   ParallelFor(nt, threads, [&](int tid, int64_t lo, int64_t hi) {
     std::vector<T>& grad = partial[tid];
     grad.assign(nrow * ninst, T(0));
-    std::vector<T> tcur(kPix), behind(nf * kPix);
-    std::vector<T> d(nrow);
+    alignas(64) T tcur[kPix];
+    alignas(64) T behind[kNF][kPix];
+    alignas(64) T gac[kNF][kPix];
+    alignas(64) T tterm[kPix];
+    alignas(64) T dl[kGeom + kNF][kTile];
     for (int64_t t = lo; t < hi; ++t) {
-      const T* tf_t = tf + t * kPix;
       const int32_t* ls_t = lst + t * kPix;
-      const T* gt_t = gt + t * kPix;
       int32_t max_last = -1;
       for (int p = 0; p < kPix; ++p) max_last = std::max(max_last, ls_t[p]);
-      std::copy(tf_t, tf_t + kPix, tcur.begin());
-      std::fill(behind.begin(), behind.end(), T(0));
+      for (int p = 0; p < kPix; ++p) {
+        tcur[p] = tf[t * kPix + p];
+        tterm[p] = gt[t * kPix + p] * tf[t * kPix + p];   // dL/dT_final * T_final
+      }
+      for (int q = 0; q < kNF; ++q)
+        for (int p = 0; p < kPix; ++p) gac[q][p] = ga[(q * nt + t) * kPix + p];
+      std::fill(&behind[0][0], &behind[0][0] + kNF * kPix, T(0));
       const int64_t n = std::min<int64_t>(std::min<int64_t>(cnt[t], kmax), max_last + 1);
       for (int64_t k = n - 1; k >= 0; --k) {
         const int64_t g = tab[k * nt + t];
         if (g < 0 || g >= ninst) continue;
         const T mx = fe[0 * ninst + g], my = fe[1 * ninst + g], a = fe[2 * ninst + g],
                 b = fe[3 * ninst + g], c = fe[4 * ninst + g], o = fe[5 * ninst + g];
-        int x0, x1, y0, y1;
-        if (!PixelBox<T>(mx, my, a, b, c, o, ox[t], oy[t], &x0, &x1, &y0, &y1)) continue;
-        std::fill(d.begin(), d.end(), T(0));
-        bool any = false;
+        int y0, y1;
+        if (!RowRange<T>(my, a, b, c, o, oy[t], &y0, &y1)) continue;
+        T f[kNF];
+        for (int q = 0; q < kNF; ++q) f[q] = fe[(kGeom + q) * ninst + g];
+        const T mxo = mx - ox[t], myo = my - oy[t];
+        const int32_t k32 = static_cast<int32_t>(k);
+        std::fill(&dl[0][0], &dl[0][0] + (kGeom + kNF) * kTile, T(0));
         for (int py = y0; py < y1; ++py) {
-          const T dy = (my - oy[t]) - (T(py) + T(0.5));
-          for (int px = x0; px < x1; ++px) {
-            const int p = py * kTile + px;
-            if (k > ls_t[p]) continue;
-            const T dx = (mx - ox[t]) - (T(px) + T(0.5));
+          const T dy = myo - (T(py) + T(0.5));
+          const int base = py * kTile;
+          for (int px = 0; px < kTile; ++px) {
+            const int p = base + px;
+            const T dx = mxo - (T(px) + T(0.5));
             const T sigma = T(0.5) * (a * dx * dx + c * dy * dy) + b * dx * dy;
-            if (sigma < T(0)) continue;
-            const T gauss = std::exp(-sigma);
+            const T gauss = ExpNeg(-std::max(sigma, T(0)));
             const T raw = o * gauss;
             const T alpha = std::min(max_alpha, raw);
-            if (alpha < Consts<T>::kAlphaMin) continue;
-            any = true;
+            const bool active = (sigma >= T(0)) & (alpha >= Consts<T>::kAlphaMin) & (k32 <= ls_t[p]);
             const T ra = T(1) / (T(1) - alpha);
             const T t_i = tcur[p] * ra;
-            const T w = alpha * t_i;
-            T d_alpha = -gt_t[p] * tf_t[p] * ra;
-            for (int64_t f = 0; f < nf; ++f) {
-              const T gf = ga[(f * nt + t) * kPix + p];
-              const T ff = fe[(kGeom + f) * ninst + g];
-              d_alpha += gf * (ff * t_i - behind[f * kPix + p] * ra);
-              d[kGeom + f] += w * gf;
-              behind[f * kPix + p] += w * ff;
+            const T w = active ? alpha * t_i : T(0);
+            T d_alpha = -tterm[p] * ra;
+            for (int q = 0; q < kNF; ++q) {
+              d_alpha += gac[q][p] * (f[q] * t_i - behind[q][p] * ra);
+              dl[kGeom + q][px] += w * gac[q][p];
+              behind[q][p] += w * f[q];
             }
-            tcur[p] = t_i;
-            if (raw <= max_alpha) {
-              const T d_sigma = -o * gauss * d_alpha;
-              d[0] += d_sigma * (a * dx + b * dy);
-              d[1] += d_sigma * (b * dx + c * dy);
-              d[2] += d_sigma * T(0.5) * dx * dx;
-              d[3] += d_sigma * dx * dy;
-              d[4] += d_sigma * T(0.5) * dy * dy;
-              d[5] += gauss * d_alpha;
-            }
+            tcur[p] = active ? t_i : tcur[p];
+            const T da = (active & (raw <= max_alpha)) ? d_alpha : T(0);
+            const T ds = -o * gauss * da;
+            dl[0][px] += ds * (a * dx + b * dy);
+            dl[1][px] += ds * (b * dx + c * dy);
+            dl[2][px] += ds * T(0.5) * dx * dx;
+            dl[3][px] += ds * dx * dy;
+            dl[4][px] += ds * T(0.5) * dy * dy;
+            dl[5][px] += gauss * da;
           }
         }
-        if (any)
-          for (int64_t r = 0; r < nrow; ++r) grad[r * ninst + g] += d[r];
+        for (int r = 0; r < kGeom + kNF; ++r) {
+          T sum = T(0);
+          for (int px = 0; px < kTile; ++px) sum += dl[r][px];
+          grad[r * ninst + g] += sum;
+        }
       }
     }
   });
