@@ -39,13 +39,22 @@ class LoadedModel:
     params: object
     path: Path
 
-    def __post_init__(self):
+    def __call__(self, images):
+        return _jitted_apply()(self.graphdef, self.params, images)
+
+
+_APPLY = None
+
+
+def _jitted_apply():
+    """One jitted `model.apply` for the process (graphdef static), so models loaded again with
+    the same architecture reuse the compiled forward."""
+    global _APPLY
+    if _APPLY is None:
         from artsplat_jax import model as model_lib
 
-        self._apply = jax.jit(lambda p, x: model_lib.apply(self.graphdef, p, x))
-
-    def __call__(self, images):
-        return self._apply(self.params, images)
+        _APPLY = jax.jit(model_lib.apply, static_argnums=0)
+    return _APPLY
 
 
 def _tuplify(x):
