@@ -156,6 +156,14 @@ def test_grads_finite_remat_invariant_bf16():
   assert all(l.dtype == jnp.float32 for l in jax.tree.leaves(params))
   rel = float(jnp.abs(o16.depth - o32.depth).max() / jnp.abs(o32.depth).max())
   assert 0 < rel < 0.1
+  # Frame-chunked heads (lax.map, checkpointed) give the same outputs and gradients.
+  ch_def, _ = init(dataclasses.replace(cfg, head_frames_chunk=1, remat=True), 0)
+  och = jax.jit(lambda p: apply(ch_def, p, x))(params)
+  for a, b in zip(jax.tree.leaves(o32), jax.tree.leaves(och)):
+    np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-5)
+  gch = jax.jit(jax.grad(_loss(ch_def, imgs)))(params)
+  for a, b in zip(jax.tree.leaves(g), jax.tree.leaves(gch)):
+    np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6)
 
 
 @pytest.mark.slow

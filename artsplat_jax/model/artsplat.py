@@ -67,6 +67,31 @@ class Predictions:
   tokens: Optional[jnp.ndarray] = None
 
 
+def _largest_divisor_at_most(n: int, k: int) -> int:
+  return max(d for d in range(1, min(n, k) + 1) if n % d == 0)
+
+
+def map_frames(module: nnx.Module, chunk: int, remat: bool, fn, *xs):
+  """fn(module, *xs) over the leading frame axis of every array in xs (pytrees), `chunk` frames
+  at a time (lax.map), each chunk under jax.checkpoint when `remat`. chunk <= 0: one call.
+
+  The dense heads are per-frame maps, so chunking changes memory, not results.
+  """
+  if chunk <= 0:
+    return fn(module, *xs)
+  N = jax.tree.leaves(xs)[0].shape[0]
+  c = _largest_divisor_at_most(N, chunk)
+  graphdef, state = nnx.split(module)
+
+  def one(state, xs):
+    return fn(nnx.merge(graphdef, state), *xs)
+
+  body = jax.checkpoint(one) if remat else one
+  split = jax.tree.map(lambda a: a.reshape((N // c, c) + a.shape[1:]), xs)
+  out = jax.lax.map(lambda x: body(state, x), split)
+  return jax.tree.map(lambda a: a.reshape((N,) + a.shape[2:]), out)
+
+
 class ArtSplat(nnx.Module):
   """All parameters of the model; sub-module names = checkpoint prefixes (aggregator,
   camera_head, depth_head, point_head, gaussian_param_head) plus ArtSplat's csa, joint_head."""
@@ -97,7 +122,15 @@ class ArtSplat(nnx.Module):
 
     enc_list = self.camera_head(tokens[-1][:, 0], cfg.camera_iterations)   # [T, N, 9]
     extri, intri = pose_encoding_to_extri_intri(enc_list[-1], H, W)
-    depth, depth_conf = activate_depth(self.depth_head(tokens, ps, H, W))
+    # Heads see only the layers they read ({index: [N, P, 2C]}), mapped over frame chunks.
+    tok = {i: tokens[i] for i in cfg.intermediate_layer_idx}
+    chunk, remat = cfg.head_frames_chunk, cfg.remat
+
+    def dense(head, fn, *xs):
+      return map_frames(head, chunk, remat, fn, *xs)
+
+    depth_raw = dense(self.depth_head, lambda m, t: m(t, ps, H, W), tok)
+    depth, depth_conf = activate_depth(depth_raw)
     points = unproject_depth(depth, extri, intri)                   # [N, H, W, 3]
 
     def sv(x):
@@ -105,11 +138,12 @@ class ArtSplat(nnx.Module):
 
     wp = wpc = None
     if self.point_head is not None:
-      wp, wpc = activate_points(self.point_head(tokens, ps, H, W))
+      wp, wpc = activate_points(dense(self.point_head, lambda m, t: m(t, ps, H, W), tok))
 
     g_raw = merge = gauss = None
     if self.gaussian_param_head is not None:
-      raw = self.gaussian_param_head(tokens, flat, ps).astype(jnp.float32)
+      raw = dense(self.gaussian_param_head, lambda m, t, im: m(t, im, ps), tok, flat)
+      raw = raw.astype(jnp.float32)
       g_raw, merge = raw[..., :cfg.raw_gs_dim], raw[..., cfg.raw_gs_dim]
       act = activate_gaussians(g_raw, cfg.sh_degree)
       gauss = Gaussians(means=sv(points), quats=sv(act["quats"]), scales=sv(act["scales"]),
@@ -126,7 +160,12 @@ class ArtSplat(nnx.Module):
         c_inv = jnp.broadcast_to(jnp.mean(z, axis=0), (N, z.shape[-1]))
         c_var = jnp.repeat(z, V, axis=0)                            # frame n -> state n // V
       jp = jax.lax.stop_gradient(points) if cfg.joint_points_stop_grad else points
-      joint = sv(self.joint_head(tokens, jp, ps, c_inv, c_var))
+      if c_inv is None:
+        joint = dense(self.joint_head, lambda m, t, p: m(t, p, ps), tok, jp)
+      else:
+        joint = dense(self.joint_head, lambda m, t, p, ci, cv: m(t, p, ps, ci, cv),
+                      tok, jp, c_inv, c_var)
+      joint = sv(joint)
 
     return Predictions(
         pose_enc=sv(enc_list[-1]),

@@ -93,7 +93,11 @@ class ModelConfig:
   dtype: str = "float32"        # compute dtype of the backbone matmuls ("bfloat16" for mixed)
   head_dtype: str = "float32"   # compute dtype of the heads (VGGT runs heads in fp32)
   param_dtype: str = "float32"
-  remat: bool = False           # jax.checkpoint each transformer block
+  remat: bool = False           # jax.checkpoint each transformer block (and each head chunk)
+  # Dense heads run over frames in chunks of this many (0 = all frames at once). With remat,
+  # each chunk is checkpointed, so a training step holds one chunk's full-resolution head
+  # activations instead of all N frames' (VGGT's frames_chunk_size, 8).
+  head_frames_chunk: int = 0
   attn_q_chunk: int = 2048      # queries per chunk in long attention (bounds logits memory)
   # --- parameter groups
   group_rules: Tuple[Tuple[str, str], ...] = DEFAULT_GROUP_RULES
@@ -160,7 +164,9 @@ class ModelConfig:
   @classmethod
   def full(cls, **overrides) -> "ModelConfig":
     """Paper scale: VGGT-1B / AnySplat dims, DINOv2 ViT-L/14 reg4, LoRA r16 α16, 448² inputs."""
-    return cls(**overrides)
+    base = dict(head_frames_chunk=1)
+    base.update(overrides)
+    return cls(**base)
 
   @classmethod
   def tiny(cls, **overrides) -> "ModelConfig":
@@ -174,7 +180,7 @@ class ModelConfig:
         camera_trunk_depth=1, camera_num_heads=4, dpt_features=32,
         dpt_out_channels=(16, 32, 64, 64), intermediate_layer_idx=(0, 1, 2, 3),
         gs_head_features_2=32, csa_num_heads=4, lora_rank=0, max_states=4,
-        trainable_groups=ALL_GROUPS,
+        head_frames_chunk=0, trainable_groups=ALL_GROUPS,
     )
     base.update(overrides)
     return cls(**base)
