@@ -238,4 +238,7 @@ def run(config, workdir):
     pbar.close()
     ckpt.close()
     writer.close()
+  # Every process prints this (tests compare processes): metrics are replicated arrays.
+  print(f"[train] done: process {jax.process_index()} step {step} "
+        f"total {last.get('total', float('nan'))!r}", flush=True)
   return last
