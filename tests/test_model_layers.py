@@ -151,3 +151,10 @@ def test_aa_bicubic_matches_pil():
     ref = np.asarray(Image.fromarray(g, mode="F").resize((ow, oh), Image.BICUBIC))
     ours = np.asarray(resize_pos_embed(jnp.asarray(g)[..., None], oh, ow))[..., 0]
     np.testing.assert_allclose(ours, ref, atol=1e-5)
+
+
+def test_add_pos_embed_equals_table():
+  from artsplat_jax.model.heads.dpt import add_pos_embed
+  x = jnp.zeros((1, 3, 5, 8))
+  np.testing.assert_allclose(np.asarray(add_pos_embed(x, 70, 56))[0],
+                             dpt_pos_embed(3, 5, 8, img_w=70, img_h=56), atol=1e-7)

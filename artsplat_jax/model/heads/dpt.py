@@ -51,10 +51,19 @@ def dpt_pos_embed(n_h: int, n_w: int, channels: int, img_w: int, img_h: int,
   return (emb.reshape(n_h, n_w, channels) * ratio).astype(np.float32)
 
 
-def add_pos_embed(x, img_w: int, img_h: int):
-  """x [N, h, w, C] + 0.1·sincos(UV grid of the image's aspect)."""
-  pe = dpt_pos_embed(x.shape[1], x.shape[2], x.shape[3], img_w, img_h)
-  return x + jnp.asarray(pe, x.dtype)
+def add_pos_embed(x, img_w: int, img_h: int, ratio: float = 0.1):
+  """x [N, h, w, C] + 0.1·sincos(UV grid of the image's aspect) (= `dpt_pos_embed`).
+
+  The first C/2 channels depend on the column only and the last C/2 on the row only, so the
+  embedding is built in-graph from [w, C/2] and [h, C/2] tables (no h·w·C program constant).
+  """
+  n_h, n_w, C = x.shape[1], x.shape[2], x.shape[3]
+  grid = _uv_grid(n_w, n_h, img_w / img_h)
+  ex = (_sincos(C // 2, grid[0, :, 0]) * ratio).astype(np.float32)     # [w, C/2] from x
+  ey = (_sincos(C // 2, grid[:, 0, 1]) * ratio).astype(np.float32)     # [h, C/2] from y
+  ex = jnp.broadcast_to(jnp.asarray(ex, x.dtype)[None], (n_h, n_w, C // 2))
+  ey = jnp.broadcast_to(jnp.asarray(ey, x.dtype)[:, None], (n_h, n_w, C // 2))
+  return x + jnp.concatenate([ex, ey], axis=-1)
 
 
 # ------------------------------------------------------------------ fusion blocks
