@@ -66,10 +66,15 @@ def _rel(a, b):
 NAMES = ("means", "quats", "scales", "opacities", "sh", "viewmat")
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_tiled_equals_dense_values_and_gradients(seed):
+NATIVE = splat.native_available()
+
+
+@pytest.mark.parametrize("backend,seed", [("xla", 0), ("native", 0), ("native", 1)])
+def test_tiled_equals_dense_values_and_gradients(backend, seed):
+    if backend == "native" and not NATIVE:
+        pytest.skip("native CPU compositor could not be built here")
     args = _scene(seed)
-    tiled = splat.render(*args, H, W, BG)
+    tiled = splat.render(*args, H, W, BG, backend=backend)
     dense = splat.render_dense(*args, H, W, BG)
     assert not bool(tiled.overflow)
     for field in ("color", "alpha", "depth", "expected_depth"):
@@ -82,7 +87,7 @@ def test_tiled_equals_dense_values_and_gradients(seed):
     assert float(tiled.alpha.max()) > 0.999 and float(tiled.alpha.min()) < 0.9
 
     cot = jax.random.normal(jax.random.PRNGKey(seed), (H, W, 5))
-    gt = jax.grad(_loss(splat.render, cot), argnums=range(6))(*args)
+    gt = jax.grad(_loss(splat.render, cot, backend=backend), argnums=range(6))(*args)
     gd = jax.grad(_loss(splat.render_dense, cot), argnums=range(6))(*args)
     for name, a, b in zip(NAMES, gt, gd):
         assert bool(jnp.all(jnp.isfinite(a))), name
@@ -186,23 +191,30 @@ def test_vmap_over_scenes_equals_a_loop():
         np.testing.assert_allclose(out.depth[i], one.depth, atol=1e-5)
 
 
-def test_overflow_is_reported_and_retry_gives_the_exact_image():
+@pytest.mark.parametrize("backend", [pytest.param("xla", marks=pytest.mark.slow), "native"])
+def test_overflow_is_reported_and_retry_gives_the_exact_image(backend):
+    if backend == "native" and not NATIVE:
+        pytest.skip("native CPU compositor could not be built here")
     args = _scene(7)
-    default = splat.render(*args, H, W, BG)
+    kw = dict(backend=backend)
+    default = splat.render(*args, H, W, BG, **kw)
     cap, tcap = splat.plan_buckets(default.n_pairs, default.max_tile_count)
     assert cap >= int(default.n_pairs) and tcap >= int(default.max_tile_count)
-    ref = splat.render(*args, H, W, BG, capacity=cap, tile_capacity=tcap)
+    ref = splat.render(*args, H, W, BG, capacity=cap, tile_capacity=tcap, **kw)
     assert not bool(ref.overflow) and not bool(default.overflow)
     np.testing.assert_allclose(ref.color, default.color, atol=1e-6)
-    small_cap = splat.render(*args, H, W, BG, capacity=64, tile_capacity=tcap)
-    small_tile = splat.render(*args, H, W, BG, capacity=cap, tile_capacity=8)
+    small_cap = splat.render(*args, H, W, BG, capacity=64, tile_capacity=tcap, **kw)
+    small_tile = splat.render(*args, H, W, BG, capacity=cap, tile_capacity=8, **kw)
     assert int(ref.n_pairs) > 64 and int(ref.max_tile_count) > 8
     assert bool(small_cap.overflow) and bool(small_tile.overflow)
     assert int(small_cap.n_pairs) == int(ref.n_pairs)            # counts are exact anyway
     assert int(small_tile.max_tile_count) == int(ref.max_tile_count)
-    for bad in (small_cap, small_tile):                            # the images are incomplete
-        assert float(jnp.abs(bad.color - ref.color).max()) > 1e-2
-    fixed = splat.render_retry(*args, H, W, BG, capacity=64, tile_capacity=tcap)
+    # Truncated lists give an incomplete image (flagged). The native binning needs no pair
+    # buffer, so there only the per-tile bound truncates; the flag has the same meaning.
+    bad = (small_cap, small_tile) if backend == "xla" else (small_tile,)
+    for b in bad:
+        assert float(jnp.abs(b.color - ref.color).max()) > 1e-2
+    fixed = splat.render_retry(*args, H, W, BG, capacity=64, tile_capacity=tcap, **kw)
     assert not bool(fixed.overflow)
     np.testing.assert_allclose(fixed.color, ref.color, atol=1e-6)
     np.testing.assert_allclose(fixed.depth, ref.depth, atol=1e-5)

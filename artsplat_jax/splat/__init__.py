@@ -1,4 +1,4 @@
-"""Differentiable 3D Gaussian rasterizer (gsplat "classic" semantics) in pure JAX.
+"""Differentiable 3D Gaussian rasterizer (gsplat "classic" semantics) in JAX.
 
 Public API:
   render(...) -> RenderResult            one camera, tiled, custom VJP
@@ -6,6 +6,9 @@ Public API:
   render_dense(...) -> RenderResult      dense reference twin (every Gaussian x every pixel)
   render_retry(...) -> RenderResult      host-side: re-run with larger buckets on overflow
   plan_buckets(n_pairs, max_tile_count)  host-side bucket policy (powers of two)
+Backends (`backend=`): "xla" (pure-XLA lockstep scan; any platform, vmap-parallel) and
+"native" (C++ kernels through the XLA FFI, CPU only, built on first use); "auto" picks native on
+CPU when it builds. Both give the same lists, pixels and gradients.
 Building blocks: projection.project_gaussians, sh.sh_basis / sh_to_color, tiles.bin_instances,
 composite.composite.
 """
@@ -13,7 +16,8 @@ composite.composite.
 from artsplat_jax.splat.dense import render_dense
 from artsplat_jax.splat.api import (DEFAULT_MAX_ALPHA, RenderResult, bucket, plan_buckets,
                                        render, render_retry, render_views)
+from artsplat_jax.splat.native import available as native_available
 from artsplat_jax.splat.sh import sh_basis, sh_to_color
 
-__all__ = ["DEFAULT_MAX_ALPHA", "RenderResult", "bucket", "plan_buckets", "render",
+__all__ = ["DEFAULT_MAX_ALPHA", "RenderResult", "bucket", "native_available", "plan_buckets", "render",
            "render_dense", "render_retry", "render_views", "sh_basis", "sh_to_color"]
