@@ -38,19 +38,24 @@ SHARDED_VS_SINGLE = textwrap.dedent("""
   from artsplat_jax.train import sharding as sh
   c = smoke_config()
   c.data.batch_size = 8
+  c.data.num_examples = 24
   c.mesh.min_shard_size = 256          # shard even the smoke model's small arrays
   assert len(jax.devices()) == 8
   multi = sh.make_mesh(2, 4)
   single = sh.make_mesh(1, 1, devices=jax.devices()[:1])
-  s8, st8, m8 = run_steps(c, multi, 2)
+  s8, st8, m8 = run_steps(c, multi, 3)
   n_sharded = sum(1 for x in jax.tree.leaves(st8.params) if not x.sharding.is_fully_replicated)
-  s1, st1, m1 = run_steps(c, single, 2)
-  a = jax.tree.leaves(jax.device_get(st8.params)); b = jax.tree.leaves(jax.device_get(st1.params))
-  rel = max(float(np.max(np.abs(x - y)) / (np.max(np.abs(y)) + 1e-12)) for x, y in zip(a, b))
-  moved = max(float(np.max(np.abs(y - z))) for y, z in
-              zip(b, jax.tree.leaves(jax.device_get(s1.state.params)))) if False else None
-  print("RESULT " + json.dumps(dict(rel=rel, n_sharded=n_sharded, n=len(a),
-        loss8=[float(m["total"]) for m in m8], loss1=[float(m["total"]) for m in m1])))
+  s1, st1, m1 = run_steps(c, single, 3)
+  p0 = [np.asarray(x, np.float64) for x in jax.tree.leaves(jax.device_get(s1.state.params))]
+  a = [np.asarray(x, np.float64) for x in jax.tree.leaves(jax.device_get(st8.params))]
+  b = [np.asarray(x, np.float64) for x in jax.tree.leaves(jax.device_get(st1.params))]
+  norm = lambda xs: float(np.sqrt(sum(np.sum(x * x) for x in xs)))
+  rel = norm([x - y for x, y in zip(a, b)]) / norm(b)
+  upd_rel = norm([x - y for x, y in zip(a, b)]) / norm([y - z for y, z in zip(b, p0)])
+  leaf_max = max(float(np.max(np.abs(x - y)) / (np.max(np.abs(y)) + 1e-12)) for x, y in zip(a, b))
+  print("RESULT " + json.dumps(dict(rel=rel, upd_rel=upd_rel, leaf_max=leaf_max,
+        n_sharded=n_sharded, n=len(a), loss8=[float(m["total"]) for m in m8],
+        loss1=[float(m["total"]) for m in m1])))
 """)
 
 
@@ -60,10 +65,14 @@ def test_8_devices_match_single_device():
   lines = [l for l in out.stdout.splitlines() if l.startswith("RESULT ")]
   assert out.returncode == 0 and lines, out.stderr[-3000:]
   r = json.loads(lines[-1][len("RESULT "):])
+  print(r)
   assert r["n_sharded"] > 0, "nothing was sharded over fsdp"
+  # Relative to the parameters' norm (the issue's 1e-5) and, stricter, to the size of the two
+  # updates themselves: sharded reductions only reorder float sums.
   assert r["rel"] < 1e-5, r
-  for a, b in zip(r["loss8"], r["loss1"]):
-    assert abs(a - b) <= 1e-5 * abs(b), r
+  assert r["upd_rel"] < 1e-2, r
+  for x, y in zip(r["loss8"], r["loss1"]):
+    assert abs(x - y) <= 1e-5 * abs(y), r
 
 
 def train_cmd(workdir, *extra):

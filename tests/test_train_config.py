@@ -1,0 +1,73 @@
+"""Configs: every experiment file builds a valid ModelConfig; a misspelled key, a missing
+dataset or a bad model override fails fast with a message saying what."""
+
+import importlib
+import subprocess
+import sys
+
+import pytest
+
+from artsplat_jax.train import loop
+from train_helpers import ROOT, smoke_config
+
+CONFIGS = sorted(p.stem for p in (ROOT / "configs").glob("*.py")
+                 if p.stem not in ("__init__", "common"))
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_config_builds_model_config(name):
+  mod = importlib.import_module(f"configs.{name}")
+  assert mod.__doc__ and "python train.py" in mod.__doc__, "docstring must give the command"
+  c = mod.get_config()
+  mcfg = loop.model_config(c)
+  assert c.data.height % mcfg.patch_size == 0
+  assert c.optim.total_steps == c.total_steps
+  assert set(c.loss.weights.keys()) == {"pose", "depth", "joint", "consist", "smooth", "rgb"}
+
+
+def test_paper_hyperparameters_in_full_configs():
+  from configs import full_stage1, full_stage2
+  c1, c2 = full_stage1.get_config(), full_stage2.get_config()
+  o = c1.optim
+  assert (o.lr, o.end_lr, o.warmup_steps, o.b1, o.b2, o.weight_decay, o.clip_norm) == (
+      1e-4, 1e-5, 1000, 0.9, 0.95, 0.05, 0.5)
+  assert o.lr_mult["lora"] == 0.1
+  w = c1.loss.weights
+  assert (w.pose, w.depth, w.joint, w.consist, w.smooth, w.rgb) == (3, 3, 5, 0.5, 0.1, 0)
+  assert c2.loss.weights.rgb == 1.0 and c2.loss.rgb.lpips_weight == 0.1
+  assert (c1.total_steps, c2.total_steps) == (80_000, 40_000)
+  assert loop.model_config(c1).dtype == "bfloat16"
+  assert "lora" in loop.model_config(c1).trainable_groups
+  assert "aggregator" not in loop.model_config(c1).trainable_groups
+
+
+def test_misspelled_key_fails_at_the_command_line(tmp_path):
+  out = subprocess.run([sys.executable, str(ROOT / "train.py"),
+                        f"--config={ROOT / 'configs/smoke.py'}", f"--workdir={tmp_path}",
+                        "--config.optim.lrr=1.0"], capture_output=True, text=True, timeout=120,
+                       env={"JAX_PLATFORMS": "cpu", "PATH": "/usr/bin:/bin"})
+  assert out.returncode != 0
+  assert "lrr" in out.stderr
+
+
+def test_missing_dataset_is_a_clear_error(tmp_path):
+  c = smoke_config()
+  c.data.kind = "store"
+  c.data.root = str(tmp_path / "no_such_dataset")
+  with pytest.raises(FileNotFoundError, match="no_such_dataset"):
+    loop.run(c, tmp_path / "w")
+  c.data.kind = "synthetik"
+  with pytest.raises(ValueError, match="synthetik"):
+    from artsplat_jax.train import data as data_lib
+    data_lib.make_iterator(c.data, "train", process_index=0, process_count=1)
+
+
+def test_bad_model_override():
+  c = smoke_config()
+  c.model.overrides.embed_dimm = 3
+  with pytest.raises(ValueError, match="embed_dimm"):
+    loop.model_config(c)
+  c = smoke_config()
+  c.model.preset = "huge"
+  with pytest.raises(ValueError, match="huge"):
+    loop.model_config(c)
