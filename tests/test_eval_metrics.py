@@ -56,3 +56,12 @@ def test_hungarian_matching_with_missing_and_extra_parts():
     # A type mismatch is never matched.
     m = match_parts([_j(2, [0, 1, 0])], gts[:1])
     assert m.pairs == [] and m.unmatched_gt == [0]
+
+
+def test_state_values_break_ties_between_parts_on_one_axis():
+    """Two drawers sliding along the same axis differ only by their per-state displacements."""
+    def d(vals):
+        return JointSpec(2, np.array([0.0, 0, 1]), np.zeros(3), np.asarray(vals, float))
+    gts = [d([0.1, 0.3]), d([0.2, 0.05])]
+    m = match_parts([d([0.2, 0.06]), d([0.1, np.nan])], gts)
+    assert sorted(m.pairs) == [(0, 1), (1, 0)]

@@ -1,7 +1,10 @@
 """Hungarian matching of predicted parts to ground-truth parts (counts may differ).
 
-Cost of a (pred, gt) pair = Ang (deg) + 10 * Pos (revolute) (the ArtGS score without the state
-term); pairs of different joint types are not allowed. Unmatched GT parts are failures scored
+Cost of a (pred, gt) pair = Ang (deg) + 10 * Pos (revolute) + state error (the ArtGS score):
+the mean over observed states of |theta_pred - theta_gt| in degrees (revolute) or
+10 * |d_pred - d_gt| (prismatic), when both sides carry per-state values. The state term is what
+tells apart parts that share one axis (a column of drawers). Pairs of different joint types are
+not allowed. Unmatched GT parts are failures scored
 with fixed penalties (`UNMATCHED_ANG`, `UNMATCHED_POS`); unmatched predictions are counted.
 """
 
@@ -23,11 +26,13 @@ _FORBIDDEN = 1e6
 
 @dataclasses.dataclass(frozen=True)
 class JointSpec:
-    """A joint for matching: type (1 revolute / 2 prismatic), axis [3], pivot [3] (revolute)."""
+    """A joint for matching: type (1 revolute / 2 prismatic), axis [3], pivot [3] (revolute),
+    optional values [S] (theta rad / d per observed state; NaN = unknown)."""
 
     joint_type: int
     axis: np.ndarray
     pivot: np.ndarray
+    values: np.ndarray | None = None
 
 
 @dataclasses.dataclass
@@ -50,8 +55,20 @@ def pair_errors(pred: JointSpec, gt: JointSpec) -> tuple[float, float]:
     return ang, pos
 
 
+def state_error(pred: JointSpec, gt: JointSpec) -> float:
+    """Mean |value difference| over states known on both sides (deg / 10 x normalized units)."""
+    if pred.values is None or gt.values is None:
+        return 0.0
+    a, b = np.asarray(pred.values, float), np.asarray(gt.values, float)
+    ok = np.isfinite(a) & np.isfinite(b)
+    if not ok.any():
+        return 0.0
+    d = np.abs(a[ok] - b[ok])
+    return float(np.mean(np.degrees(d) if gt.joint_type == 1 else 10.0 * d))
+
+
 def match_parts(preds: list, gts: list) -> Matching:
-    """Match predicted joints to GT joints minimising sum(Ang + 10 Pos) over matched pairs."""
+    """Match predicted joints to GT joints minimising sum(Ang + 10 Pos + state error)."""
     p, g = len(preds), len(gts)
     cost = np.full((p, g), _FORBIDDEN)
     errs = {}
@@ -61,7 +78,7 @@ def match_parts(preds: list, gts: list) -> Matching:
                 continue
             ang, pos = pair_errors(a, b)
             errs[i, j] = (ang, pos)
-            cost[i, j] = ang + 10.0 * pos
+            cost[i, j] = ang + 10.0 * pos + state_error(a, b)
     pairs = []
     if p and g:
         rows, cols = linear_sum_assignment(cost)

@@ -54,9 +54,11 @@ def gt_joints(example: dict) -> list:
     out = []
     for k in range(1, len(example["joint_type"])):
         if bool(example["part_valid"][k]) and int(example["joint_type"][k]) in (1, 2):
+            vals = (np.asarray(example["joint_value"], float)[:, k]
+                    if "joint_value" in example else None)
             out.append((k, JointSpec(int(example["joint_type"][k]),
                                      np.asarray(example["joint_axis"][k], float),
-                                     np.asarray(example["joint_pivot"][k], float))))
+                                     np.asarray(example["joint_pivot"][k], float), vals)))
     return out
 
 
@@ -100,8 +102,8 @@ def evaluate_reconstruction(recon: Reconstruction, example: dict,
     """
     rng = np.random.default_rng(cfg.seed)
     gts = gt_joints(example)
-    preds = [JointSpec(p.joint_type, np.asarray(p.axis), np.asarray(p.pivot))
-             for p in recon.parts]
+    preds = [JointSpec(p.joint_type, np.asarray(p.axis), np.asarray(p.pivot),
+                       np.asarray(p.values, float)) for p in recon.parts]
     m = match_parts(preds, [j for _, j in gts])
     rev = [i for i, (_, j) in enumerate(gts) if j.joint_type == 1]
     res = dict(

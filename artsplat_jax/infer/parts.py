@@ -164,6 +164,12 @@ def _assign(feats: np.ndarray, cents: np.ndarray, radius: float):
     return out
 
 
+def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
+    order = np.argsort(x)
+    cw = np.cumsum(w[order])
+    return float(x[order][np.searchsorted(cw, 0.5 * cw[-1])])
+
+
 def _fit_part(jm, w, st, jtype, num_states):
     """Part-level joint from member Gaussians: axis, pivot, values per state, spreads."""
     axes = _unit(jm[:, 3:6])
@@ -181,11 +187,14 @@ def _fit_part(jm, w, st, jtype, num_states):
         pivot = np.zeros(3)
         pivot_spread = 0.0
         chan = 10
+    # theta_bar / d_bar per state: the paper averages; we take the weighted median, which
+    # equals the mean for clean parts but ignores the few Gaussians a neighbouring part lends
+    # a cluster at its border (merged boundary voxels, assignment noise).
     values = np.full(num_states, np.nan)
     for s in range(num_states):
         sel = st == s
         if sel.any() and w[sel].sum() > 0:
-            values[s] = float(np.average(jm[sel, chan], weights=w[sel]))
+            values[s] = _weighted_median(jm[sel, chan], w[sel])
     return axis, pivot, values, axis_spread, pivot_spread
 
 
