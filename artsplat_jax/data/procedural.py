@@ -48,7 +48,7 @@ def _carcass(ctx, w, d, h, t, mat, z0=0.0, open_front=True):
 
 
 def _handle(ctx, center, kind, length, mat, vertical):
-  """A bar, knob or recessed-plate handle sticking out toward -y at center [3]."""
+  """A bar, knob or flat plate handle sticking out toward -y at center [3]."""
   c = np.asarray(center, float)
   r = ctx.rng
   if kind == "knob":

@@ -25,7 +25,6 @@ EXTENT = 1.0
 _LIGHTS = np.array([[0.45, -0.6, 0.66], [-0.6, 0.3, 0.4]])
 _LIGHTS = _LIGHTS / np.linalg.norm(_LIGHTS, axis=-1, keepdims=True)
 _LIGHT_W = np.array([0.55, 0.25], np.float32)
-_LIGHTS_T = _LIGHTS.T.astype(np.float32)
 _AMBIENT = 0.35
 
 
@@ -44,7 +43,8 @@ class RenderScene:
 
   tris [F, 3, 3] float32, face_part [F] int32, normals [F, 3] float32 unit; colour sources:
   face_color [F, 3] float32 (untextured faces), face_tex [F] int32 (-1 = untextured, else a
-  texture id), face_uv [F, 3, 2] float32, and a flat texel pool tex_pool [T, 3] float32 with
+  texture id), face_uv [F, 3, 2] float32 (face_uvb: uv0, uv1 - uv0, uv2 - uv0), lam_front /
+  lam_back [F] ambient + Lambert of the face's two sides, and a flat texel pool tex_pool [T, 3] float32 with
   per-texture tex_offset / tex_h / tex_w [n_tex] int64 (so shading is one vectorized gather).
   """
   tris: np.ndarray
@@ -53,6 +53,9 @@ class RenderScene:
   face_color: np.ndarray
   face_tex: np.ndarray
   face_uv: np.ndarray
+  face_uvb: np.ndarray
+  lam_front: np.ndarray
+  lam_back: np.ndarray
   tex_pool: np.ndarray
   tex_offset: np.ndarray
   tex_h: np.ndarray
@@ -114,9 +117,13 @@ def build_scene(obj: ArticulatedObject, s, center=None, scale=None) -> RenderSce
   nrm = np.cross(e1, e2)
   nn = np.linalg.norm(nrm, axis=-1, keepdims=True)
   nrm = np.where(nn > 0, nrm / np.maximum(nn, 1e-30), 0.0)
+  fuv = np.concatenate(fuv).astype(np.float32)
+  uvb = np.stack([fuv[:, 0], fuv[:, 1] - fuv[:, 0], fuv[:, 2] - fuv[:, 0]], 1)
+  lam = lambda n: (_AMBIENT + np.maximum(n @ _LIGHTS.T, 0.0) @ _LIGHT_W).astype(np.float32)
   return RenderScene(tris=tris, face_part=np.concatenate(fpart), normals=nrm.astype(np.float32),
+                     face_uvb=uvb, lam_front=lam(nrm), lam_back=lam(-nrm),
                      face_color=np.concatenate(fcol).astype(np.float32),
-                     face_tex=np.concatenate(ftex), face_uv=np.concatenate(fuv).astype(np.float32),
+                     face_tex=np.concatenate(ftex), face_uv=fuv,
                      tex_pool=(np.concatenate(pool).astype(np.float32) if pool else np.ones((1, 3), np.float32)),
                      tex_offset=np.asarray(offs, np.int64), tex_h=np.asarray(hs, np.int64),
                      tex_w=np.asarray(ws, np.int64), s=np.asarray(s, np.float64),
@@ -127,22 +134,20 @@ def _shade(scene: RenderScene, prim, u, v, dirs):
   """Colours [n, 3] float32 of hits (prim [n], barycentrics u, v [n] float32, ray dirs [n, 3])."""
   base = scene.face_color[prim]
   tex = scene.face_tex[prim]
-  t = tex >= 0
-  if t.any():
-    pt, ut, vt, tt = prim[t], u[t, None], v[t, None], tex[t]
-    uvs = scene.face_uv[pt]
-    uv = (1 - ut - vt) * uvs[:, 0] + ut * uvs[:, 1] + vt * uvs[:, 2]
+  t = np.flatnonzero(tex >= 0)
+  if t.size:
+    pt, tt = prim[t], tex[t]
+    uvb = scene.face_uvb[pt]  # uv0, uv1 - uv0, uv2 - uv0
+    uv = uvb[:, 0] + u[t, None] * uvb[:, 1] + v[t, None] * uvb[:, 2]
     h, w = scene.tex_h[tt], scene.tex_w[tt]
-    col = np.floor((uv[:, 0] - np.floor(uv[:, 0])) * w).astype(np.int64)
-    row = np.floor((np.ceil(uv[:, 1]) - uv[:, 1]) * h).astype(np.int64)  # v up, rows down
-    col = np.minimum(col, w - 1)
-    row = np.minimum(row, h - 1)
+    col = np.minimum(((uv[:, 0] % 1.0) * w).astype(np.int64), w - 1)
+    row = np.minimum((((-uv[:, 1]) % 1.0) * h).astype(np.int64), h - 1)  # v up, rows down
     base[t] = scene.tex_pool[scene.tex_offset[tt] + row * w + col]
-  n = scene.normals[prim]
-  # Face the normal toward the viewer so winding does not matter; lights fixed in the world.
-  n = n * np.where(np.einsum("ij,ij->i", n, dirs) > 0, -1.0, 1.0).astype(np.float32)[:, None]
-  lam = np.maximum(n @ _LIGHTS_T, 0.0) @ _LIGHT_W
-  return np.minimum(base * (_AMBIENT + lam)[:, None], 1.0)
+  # The lit side is the one facing the viewer (winding does not matter); lights are fixed in
+  # the world, so both sides' shading is precomputed per face.
+  back = np.einsum("ij,ij->i", scene.normals[prim], dirs) > 0
+  lam = np.where(back, scene.lam_back[prim], scene.lam_front[prim])
+  return np.minimum(base * lam[:, None], 1.0)
 
 
 def render_frame(obj_or_scene, s, extri, K, H: int, W: int) -> dict:
