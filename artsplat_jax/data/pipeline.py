@@ -14,6 +14,7 @@ i, i + n, ... of the split (before shuffling), so hosts never overlap.
 from __future__ import annotations
 
 import dataclasses
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -23,7 +24,7 @@ import numpy as np
 from artsplat_jax.data import build, cameras, render, store
 from artsplat_jax.data import joint_map as jm
 from artsplat_jax.data.assets import load_object
-from artsplat_jax.data.example import assemble_example
+from artsplat_jax.data.example import assemble_example, world_to_canonical
 from artsplat_jax.data.procedural import CATEGORIES, generate_object
 
 
@@ -174,7 +175,6 @@ def load_eval_example(root, which, split: str = "test", max_parts: int = jm.DEFA
   views = np.tile(np.arange(n_in), (S, 1))
   targets = np.tile(np.arange(n_in, V), (S, 1))
   ex = stored_example(rec, np.arange(S), views, max_parts, names.index(name), targets)
-  from artsplat_jax.data.example import world_to_canonical
   ex.update(object_dir=str(rec.object_dir()), object_name=name,
             world_to_canonical=world_to_canonical(rec.extrinsics[0, 0], ex["rbar"]),
             center=np.asarray(rec.meta["center"]), scale=float(rec.meta["scale"]),
@@ -239,7 +239,6 @@ class RenderProceduralExample(grain.transforms.RandomMap):
     J = len(j["types"])
     vals = np.asarray(meta["values"], np.float64).reshape(-1, J)
     # the folder is only needed to load the object; drop it so the source never fills a disk
-    import shutil
     shutil.rmtree(folder, ignore_errors=True)
     return assemble_example(np.stack(fr["rgb"]), np.stack(fr["depth"]), np.stack(fr["part"]),
                             np.stack(ext), np.broadcast_to(K, (self.S, self.V, 3, 3)),
