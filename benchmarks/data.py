@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import multiprocessing as mp
 import os
+import resource
 import shutil
 import sys
 import tempfile
@@ -65,16 +66,24 @@ def bench_build(a):
   out = a.out or tempfile.mkdtemp(prefix="bench_build_")
   if os.path.exists(out) and not a.out:
     shutil.rmtree(out)
+  r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+  s0 = resource.getrusage(resource.RUSAGE_SELF)
   t0 = time.perf_counter()
   fails = build.main(["--out", out, "--train", str(a.objects), "--size", str(a.size), "--states",
                       "16", "--views", "48", "--workers", str(a.workers), "--seed", "12345"])
   wall = time.perf_counter() - t0
+  r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+  s1 = resource.getrusage(resource.RUSAGE_SELF)
+  cpu = (r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime
+         + s1.ru_utime + s1.ru_stime - s0.ru_utime - s0.ru_stime)
   du = sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(os.path.join(out, "objects"))
            for f in fs)
   frames = a.objects * 16 * 48
   print(f"build: {a.objects} objects x 16 states x 48 views at {a.size}^2 = {frames} frames, "
         f"{a.workers} workers: {wall:.1f} s ({wall / 60:.1f} min, {frames / wall:.0f} frames/s), "
-        f"{du / 2**20:.0f} MiB on disk, {fails} failed")
+        f"{du / 2**20:.0f} MiB on disk, {fails} failed; CPU {cpu:.0f} s "
+        f"({cpu / a.objects:.1f} CPU s/object; on {a.workers} otherwise idle cores about "
+        f"{cpu / a.workers / 60:.1f} min)")
   if not a.out:
     shutil.rmtree(out)
 
