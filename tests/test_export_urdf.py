@@ -97,3 +97,20 @@ def test_mujoco_loads_and_joints_move_parts(urdf):
         # MuJoCo re-centres and may deduplicate vertices: compare as point sets.
         d = np.linalg.norm(world[:, None] - exp[None, ::4], axis=-1).min(0)
         assert d.max() < 1e-3
+
+
+def test_static_reconstruction_exports_a_base_only_urdf(tmp_path):
+    import json
+
+    import mujoco
+    import yourdfpy
+
+    preds = synthetic_preds(n_per_part=600, with_drawer=False)
+    preds["joint_map"][..., :3] = [1.0, 0.0, 0.0]
+    rec = postprocess(preds, PostConfig(voxel_size=None))
+    written = export.export_all(tmp_path, rec, gifs=False)
+    j = json.loads(open(written["joints"]).read())
+    assert j["static"] and j["parts"] == [] and "static" in j["message"]
+    robot = yourdfpy.URDF.load(written["urdf"], mesh_dir=str(tmp_path / "urdf"))
+    assert robot.actuated_joint_names == []
+    assert mujoco.MjModel.from_xml_path(written["urdf"]).njnt == 0
