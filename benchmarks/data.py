@@ -40,6 +40,7 @@ def _render_worker(args):
     scenes.append((sc, plan["extrinsics"][0], K))
   shutil.rmtree(tmp)
   t0 = time.perf_counter()
+  c0 = time.process_time()
   n = 0
   hits = 0
   for f in range(frames):
@@ -47,7 +48,7 @@ def _render_worker(args):
     out = render.render_frame(sc, None, ex[f % len(ex)], K, size, size)
     n += size * size
     hits += int((out["part"] >= 0).sum())
-  return n, hits, time.perf_counter() - t0
+  return n, hits, time.perf_counter() - t0, time.process_time() - c0
 
 
 def bench_rays(a):
@@ -58,7 +59,9 @@ def bench_rays(a):
   wall = max(r[2] for r in res)
   print(f"rays: {a.workers} process(es), {n} rays at {a.size}^2 ({hits / n:.0%} hit the object) "
         f"in {wall:.2f} s -> {n / wall / 1e6:.2f} M rays/s "
-        f"({n / sum(r[2] for r in res) / 1e6:.2f} M rays/s per process)")
+        f"({n / sum(r[2] for r in res) / 1e6:.2f} M rays/s per process); per CPU second "
+        f"{n / sum(r[3] for r in res) / 1e6:.2f} M rays (x {a.workers} = "
+        f"{a.workers * n / sum(r[3] for r in res) / 1e6:.2f} M rays/s on {a.workers} idle cores)")
 
 
 def bench_build(a):
