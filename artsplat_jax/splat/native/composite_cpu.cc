@@ -116,7 +116,9 @@ ffi::Error Forward(ffi::Buffer<DT> feats, ffi::Buffer<ffi::S32> table,
     alignas(64) T done[kPix];
     alignas(64) int32_t ls[kPix];
     alignas(64) T w16[kTile];
+    int row_done[kTile];
     for (int64_t t = lo; t < hi; ++t) {
+      std::fill(row_done, row_done + kTile, 0);
       std::fill(tr, tr + kPix, T(1));
       std::fill(&ac[0][0], &ac[0][0] + kNF * kPix, T(0));
       std::fill(done, done + kPix, T(0));
@@ -135,6 +137,7 @@ ffi::Error Forward(ffi::Buffer<DT> feats, ffi::Buffer<ffi::S32> table,
         const T mxo = mx - ox[t], myo = my - oy[t];
         const int32_t k32 = static_cast<int32_t>(k);
         for (int py = y0; py < y1; ++py) {
+          if (row_done[py] == kTile) continue;  // every pixel of this row has terminated
           const T dy = myo - (T(py) + T(0.5));
           T* __restrict trp = tr + py * kTile;
           T* __restrict dn = done + py * kTile;
@@ -159,6 +162,7 @@ ffi::Error Forward(ffi::Buffer<DT> feats, ffi::Buffer<ffi::S32> table,
             for (int px = 0; px < kTile; ++px) acp[px] += w16[px] * f[q];
           }
           n_done += stops;
+          row_done[py] += stops;
         }
       }
       std::copy(tr, tr + kPix, out_t + t * kPix);
@@ -203,7 +207,13 @@ ffi::Error Backward(ffi::Buffer<DT> feats, ffi::Buffer<ffi::S32> table,
     for (int64_t t = lo; t < hi; ++t) {
       const int32_t* ls_t = lst + t * kPix;
       int32_t max_last = -1;
-      for (int p = 0; p < kPix; ++p) max_last = std::max(max_last, ls_t[p]);
+      int32_t row_last[kTile];
+      for (int py = 0; py < kTile; ++py) {
+        row_last[py] = -1;
+        for (int px = 0; px < kTile; ++px)
+          row_last[py] = std::max(row_last[py], ls_t[py * kTile + px]);
+        max_last = std::max(max_last, row_last[py]);
+      }
       for (int p = 0; p < kPix; ++p) {
         tcur[p] = tf[t * kPix + p];
         tterm[p] = gt[t * kPix + p] * tf[t * kPix + p];   // dL/dT_final * T_final
@@ -225,6 +235,7 @@ ffi::Error Backward(ffi::Buffer<DT> feats, ffi::Buffer<ffi::S32> table,
         const int32_t k32 = static_cast<int32_t>(k);
         std::fill(&dl[0][0], &dl[0][0] + (kGeom + kNF) * kTile, T(0));
         for (int py = y0; py < y1; ++py) {
+          if (k32 > row_last[py]) continue;  // entry lies behind every pixel's last blend
           const T dy = myo - (T(py) + T(0.5));
           const int base = py * kTile;
           for (int px = 0; px < kTile; ++px) {
