@@ -11,12 +11,13 @@ from __future__ import annotations
 
 from typing import List
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import nnx
 
 from artsplat_jax.model.config import ModelConfig
-from artsplat_jax.model.layers import Block, as_dtype, call_block, rope_positions, trunc_normal
+from artsplat_jax.model.layers import Block, as_dtype, rope_positions, trunc_normal
 from artsplat_jax.model.patch_embed import DinoV2, PatchEmbed
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -90,11 +91,42 @@ class Aggregator(nnx.Module):
     pos = rope_positions(h, w, cfg.num_special_tokens)                # [P, 2]
     pos_global = np.tile(pos, (N, 1))                                 # [N·P, 2]
 
+    if cfg.remat:
+      return self._scan_layers(tokens, pos, pos_global)
     outputs = []
     for fb, gb in zip(self.frame_blocks, self.global_blocks):
-      tokens = call_block(fb, cfg.remat, tokens, pos=pos)
+      tokens = fb(tokens, pos=pos)
       frame_out = tokens
-      tokens = call_block(gb, cfg.remat, tokens.reshape(1, N * P, C), pos=pos_global)
-      tokens = tokens.reshape(N, P, C)
+      tokens = gb(tokens.reshape(1, N * P, C), pos=pos_global).reshape(N, P, C)
       outputs.append(jnp.concatenate([frame_out, tokens], axis=-1))
     return outputs
+
+  def _scan_layers(self, tokens, pos, pos_global):
+    """The same L layers as a lax.scan over stacked per-layer params with a checkpointed body.
+
+    Why a scan: per-block jax.checkpoint in an unrolled loop did not lower memory on XLA's CPU
+    backend (its schedule keeps every block's activations; measured in benchmarks/RESULTS.md),
+    while a checkpointed scan body can only be recomputed inside the backward loop, so the step
+    keeps just one [N, P, C] carry per layer. Numerically identical to the loop.
+    """
+    N, P, C = tokens.shape
+    f_def, f_states = _stack_states(self.frame_blocks)
+    g_def, g_states = _stack_states(self.global_blocks)
+
+    @jax.checkpoint
+    def body(x, st):
+      fs, gs = st
+      x = nnx.merge(f_def, fs)(x, pos=pos)
+      frame_out = x
+      x = nnx.merge(g_def, gs)(x.reshape(1, N * P, C), pos=pos_global).reshape(N, P, C)
+      return x, jnp.concatenate([frame_out, x], axis=-1)
+
+    _, outs = jax.lax.scan(body, tokens, (f_states, g_states))
+    return [outs[i] for i in range(outs.shape[0])]
+
+
+def _stack_states(blocks):
+  """Identical-structure modules -> (graphdef, state with a leading [L] axis on every leaf)."""
+  splits = [nnx.split(b) for b in blocks]
+  graphdef = splits[0][0]
+  return graphdef, jax.tree.map(lambda *a: jnp.stack(a), *[s for _, s in splits])
