@@ -277,3 +277,29 @@ def test_bad_inputs_raise_value_errors():
         splat.render(*args, H, W, max_alpha=1.0)
     with pytest.raises(ValueError, match="background"):
         splat.render(*args, H, W, jnp.ones(4))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["xla", "native"])
+def test_render_views_gradients_equal_a_loop(backend):
+    if backend == "native" and not NATIVE:
+        pytest.skip("native CPU compositor could not be built here")
+    args = _scene(11)
+    vms = jnp.stack([jnp.asarray(orbit_viewmat(a, 0.1)) for a in (0.0, 0.4)])
+    Ks = jnp.stack([args[6]] * 2)
+    cot = jax.random.normal(jax.random.PRNGKey(11), (2, H, W, 3))
+
+    def many(means, opac, vms):
+        out = splat.render_views(means, args[1], args[2], opac, args[4], vms, Ks, H, W, BG,
+                                 backend=backend)
+        return jnp.sum(out.color * cot)
+
+    def loop(means, opac, vms):
+        return sum(jnp.sum(splat.render(means, args[1], args[2], opac, args[4], vms[c], Ks[c],
+                                        H, W, BG, backend=backend).color * cot[c])
+                   for c in range(2))
+
+    ga = jax.grad(many, argnums=(0, 1, 2))(args[0], args[3], vms)
+    gb = jax.grad(loop, argnums=(0, 1, 2))(args[0], args[3], vms)
+    for a, b in zip(ga, gb):
+        assert _rel(a, b) < 1e-5
