@@ -23,7 +23,11 @@ def smoke_config(**overrides):
 
 
 def run_steps(config, mesh, n, *, start_batch=0):
-  """Build on `mesh`, run n steps on the synthetic train stream; -> (setup, state, [metrics])."""
+  """Build on `mesh`, run n steps on the synthetic train stream; -> (setup, state, [metrics]).
+
+  The step donates its input state, so `setup.state` is consumed; `setup.initial_params` keeps
+  a host copy of the parameters before the first step.
+  """
   import jax
   from artsplat_jax.train import data as data_lib
   from artsplat_jax.train import loop
@@ -32,6 +36,7 @@ def run_steps(config, mesh, n, *, start_batch=0):
   it = data_lib.make_iterator(config.data, "train", process_index=0, process_count=1)
   for _ in range(start_batch):
     next(it)
+  setup.initial_params = jax.device_get(setup.state.params)
   state, out = setup.state, []
   for _ in range(n):
     batch = jax.tree.map(lambda x: jax.device_put(x, setup.batch_sharding), next(it))
