@@ -53,7 +53,9 @@ def cmd_reconstruct(args) -> int:
 
     steps = tqdm(total=4, desc="reconstruct", unit="step", disable=args.no_progress)
     model = predict.load_model(args.checkpoint)
-    size = args.size or int(model.cfg.img_size)
+    # The paper runs at 448 (VGGT-1B's pos-embed table is stored for 518); small models at the
+    # size they were built for.
+    size = args.size or min(448, int(model.cfg.img_size))
     steps.update(1)
     if args.images:
         if not args.states:
@@ -177,7 +179,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--states", nargs="+", help="a state label per --images file")
     r.add_argument("--out", required=True, help="output folder")
     r.add_argument("--checkpoint", default=None, help="checkpoint folder (default: bundled tiny)")
-    r.add_argument("--size", type=int, default=None, help="input width (default: model's)")
+    r.add_argument("--size", type=int, default=None, help="input width, a multiple of 14 (default: 448, or the model's "
+                   "img_size if smaller)")
     r.add_argument("--no-gifs", action="store_true", help="skip the sweep/orbit GIFs")
     common(r)
     r.set_defaults(fn=cmd_reconstruct)
