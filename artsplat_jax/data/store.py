@@ -189,10 +189,18 @@ class ObjectRecord:
     d["index"] = np.asarray(self.index)
     return d
 
-  def __del__(self):
+  def close(self):
+    """Close the frames file (reopened on the next read)."""
     if getattr(self, "_fd", None) is not None:
+      fd, self._fd = self._fd, None
+      os.close(fd)
+
+  def __del__(self, _close=os.close):
+    # bound default: at interpreter exit the os module may already be torn down
+    fd = getattr(self, "_fd", None)
+    if fd is not None:
       try:
-        os.close(self._fd)
+        _close(fd)
       except OSError:
         pass
 
