@@ -44,7 +44,7 @@ def load_eval_example_ok(root) -> bool:
 def bench_postprocess(size: int, repeats: int, cache: Path) -> dict:
     from artsplat_jax.infer.oracle import oracle_predictions
     from artsplat_jax.infer.reconstruction import PostConfig, postprocess
-    from artsplat_jax.model.heads.gaussian import activate_gaussians
+    from artsplat_jax.infer.predict import raw_activation
 
     ex = _eval_example(size, cache)
     pred = oracle_predictions(ex)
@@ -64,8 +64,7 @@ def bench_postprocess(size: int, repeats: int, cache: Path) -> dict:
     pred["gaussians_raw"] = raw
     pred["merge_conf"] = rng.normal(size=shp).astype(np.float32)
 
-    def act(r):
-        return {k: np.asarray(v) for k, v in activate_gaussians(r, 4).items()}
+    act = raw_activation(4)  # what predict.reconstruct uses
 
     n = int(np.prod(shp))
     times, timings = [], None

@@ -50,3 +50,14 @@ def test_mismatched_checkpoint_is_rejected(tiny, tmp_path):
     (tmp_path / "params.npz").write_bytes((path / "params.npz").read_bytes())
     with pytest.raises(ValueError, match="shape|match"):
         P.load_model(tmp_path)
+
+
+def test_padded_jitted_activation_matches_the_model_activation():
+    from artsplat_jax.model.heads.gaussian import activate_gaussians
+
+    raw = np.random.default_rng(1).normal(size=(1500, 83)).astype(np.float32)
+    got = P.raw_activation(4)(raw)
+    ref = activate_gaussians(raw, 4)
+    for k in ref:
+        assert got[k].shape == np.asarray(ref[k]).shape
+        np.testing.assert_allclose(got[k], np.asarray(ref[k]), rtol=1e-5, atol=1e-6)

@@ -134,6 +134,30 @@ def predict(model: LoadedModel, images) -> object:
     return model(images)
 
 
+_ACTIVATE = None
+
+
+def raw_activation(sh_degree: int):
+    """merged raw [M, 83] -> dict of numpy activated parameters, with AnySplat's activation
+    (`model.heads.gaussian.activate_gaussians`) jitted once per process: M is padded to a power
+    of two so successive reconstructions reuse the compile."""
+    global _ACTIVATE
+    if _ACTIVATE is None:
+        from artsplat_jax.model.heads.gaussian import activate_gaussians
+
+        _ACTIVATE = jax.jit(activate_gaussians, static_argnums=1)
+
+    def act(raw):
+        raw = np.asarray(raw, np.float32)
+        m = raw.shape[0]
+        padded = np.zeros((max(1024, 1 << max(m - 1, 0).bit_length()), raw.shape[1]), np.float32)
+        padded[:m] = raw
+        out = _ACTIVATE(padded, sh_degree)
+        return {k: np.asarray(v)[:m] for k, v in out.items()}
+
+    return act
+
+
 def reconstruct(preds, sh_degree: int, config: PostConfig = PostConfig()) -> Reconstruction:
     """Post-process model Predictions (AnySplat raw-channel voxel merge, then activation).
 
@@ -142,12 +166,8 @@ def reconstruct(preds, sh_degree: int, config: PostConfig = PostConfig()) -> Rec
     (`geometry.vggt_to_pixel_center_K`), so renders at the input cameras line up with the inputs.
     """
     from artsplat_jax import geometry
-    from artsplat_jax.model.heads.gaussian import activate_gaussians
 
-    def act(raw):
-        out = activate_gaussians(jax.numpy.asarray(raw), sh_degree)
-        return {k: np.asarray(v) for k, v in out.items()}
-
+    act = raw_activation(sh_degree)
     g = preds.gaussians
     fields = dict(
         gaussians=dict(means=np.asarray(g.means), quats=np.asarray(g.quats),
