@@ -41,7 +41,9 @@ def render_states(preds, batch, cfg):
   preds: `gaussians` (means/quats/scales/opacities/sh with leading [S, V, H, W]), `joint_map`,
   `extrinsics` [S, V, 3, 4], `intrinsics` [S, V, 3, 3]. batch: `part`, `mask`, `joint_type`,
   `images`. cfg: `background` (3 floats), `gaussian_stride` (int; 1 = every pixel's Gaussian).
-  Returns [S, V, H, W, 3] rendered colours.
+  Returns ([S, V, H, W, 3] rendered colours, overflow [] bool): overflow is True when any
+  render ran out of its static pair/tile buckets (its image is then incomplete; the trainer logs
+  it as `rgb_overflow` so a too-small bucket never goes unnoticed).
   """
   from artsplat_jax.splat import render_views  # the rasterizer is only needed in stage 2
   from artsplat_jax.train.articulate import gaussians_to_state
@@ -54,6 +56,7 @@ def render_states(preds, batch, cfg):
   sub = lambda x: x[:, :, ::st, ::st]
   bg = jnp.asarray(tuple(cfg.background), jnp.float32)
   out = []
+  overflow = jnp.zeros((), bool)
   for s in range(n_states):
     means, quats = gaussians_to_state(g.means, g.quats, jmap, batch["part"], batch["mask"],
                                       batch["joint_type"], s)
@@ -63,12 +66,15 @@ def render_states(preds, batch, cfg):
                        to_homogeneous(extri[s]), vggt_to_pixel_center_K(intri[s]), h, w,
                        background=bg)
     out.append(res.color)
-  return jnp.stack(out)
+    overflow = overflow | jnp.any(res.overflow)
+  return jnp.stack(out), overflow
 
 
 def render_loss(preds, batch, cfg, lpips_params=None):
   """Stage-2 rendering loss of one example. Returns dict: rgb_mse, rgb_lpips, rgb."""
-  rendered = render_states(preds, batch, cfg)
+  rendered, overflow = render_states(preds, batch, cfg)
   h, w = rendered.shape[-3:-1]
-  return rgb_loss(rendered.reshape(-1, h, w, 3), batch["images"].reshape(-1, h, w, 3), cfg,
-                  lpips_params)
+  out = rgb_loss(rendered.reshape(-1, h, w, 3), batch["images"].reshape(-1, h, w, 3), cfg,
+                 lpips_params)
+  out["rgb_overflow"] = overflow.astype(jnp.float32)
+  return out

@@ -45,7 +45,7 @@ def make_eval_step(graphdef, loss_cfg, batch_sharding, const_sharding, metric_sh
     out = dict(compute_losses(preds, batch, loss_cfg, lpips_params))
     out.update(joint_metrics(preds, batch))
     if loss_cfg.weights.rgb > 0:
-      rendered = render_states(preds, batch, loss_cfg.rgb)
+      rendered, _ = render_states(preds, batch, loss_cfg.rgb)
       mse = jnp.mean((rendered - batch["images"]) ** 2)
       out["psnr"] = -10.0 * jnp.log10(jnp.maximum(mse, 1e-10))
     return out
