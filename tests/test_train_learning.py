@@ -52,6 +52,7 @@ def test_stage1_loss_falls():
 
 def test_stage2_steps_finite_gradients_through_rasterizer():
   c = procedural_config(4)
+  c.optim.warmup_steps = 1
   c.loss.weights.rgb = 1.0
   c.loss.rgb.lpips_weight = 0.0       # LPIPS itself is tested in test_losses_lpips.py
   ms = run(c, 3)
