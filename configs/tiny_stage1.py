@@ -3,7 +3,9 @@
   python train.py --config=configs/tiny_stage1.py --workdir=runs/tiny_stage1
 
 Data: the procedural store built by
-  python -m artsplat_jax.data.build --out /work/data_cache/proc112 --size 112 ...
+  python -m artsplat_jax.data.build --out data/proc112 --train 300 --val 20 --test 40 \
+      --size 112 --states 16 --views 48 --workers 2 --seed 0
+(the bundled checkpoint was trained on exactly this build, written to /work/data_cache/proc112)
 (`--config.data.root=...` to point elsewhere; `:synthetic` for shapes-only data;
 `--config.data.kind=procedural` renders objects on the fly instead).
 
@@ -21,7 +23,7 @@ def get_config(arg=None):
   c.model.preset = "tiny"
   c.data.height = c.data.width = 112
   c.data.batch_size = 1
-  c.data.root = "/work/data_cache/proc112"
+  c.data.root = "data/proc112"   # relative to the working directory
   c.optim.warmup_steps = 100
   c.optim.lr = 3e-4          # from scratch at tiny width: the paper's 1e-4 is for LoRA fine-tuning
   c.optim.end_lr = 3e-5
