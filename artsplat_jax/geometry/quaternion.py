@@ -8,7 +8,7 @@ All functions accept any leading batch dimensions.
 
 import jax.numpy as jnp
 
-from artsplat_jax.geometry._safe import EPS2, safe_normalize, safe_sqrt
+from artsplat_jax.geometry._safe import EPS2, is_nonzero, safe_normalize, safe_sqrt
 
 
 def xyzw_to_wxyz(q):
@@ -45,8 +45,7 @@ def quat_normalize(q):
   """Unit quaternion q / |q| of [..., 4]; the identity (1, 0, 0, 0) for q = 0 (finite gradient)."""
   n = safe_normalize(q)
   ident = jnp.zeros_like(q).at[..., 0].set(1.0)
-  nonzero = jnp.sum(q * q, axis=-1, keepdims=True) > EPS2
-  return jnp.where(nonzero, n, ident)
+  return jnp.where(is_nonzero(q)[..., None], n, ident)
 
 
 def quat_from_axis_angle(axis, angle):
@@ -56,8 +55,7 @@ def quat_from_axis_angle(axis, angle):
   -> [..., 4] wxyz, unit norm.
   """
   a = safe_normalize(axis)
-  ok = jnp.sum(axis * axis, axis=-1) > EPS2
-  half = 0.5 * jnp.where(ok, angle, 0.0)
+  half = 0.5 * jnp.where(is_nonzero(axis), angle, 0.0)
   return jnp.concatenate([jnp.cos(half)[..., None], jnp.sin(half)[..., None] * a], axis=-1)
 
 

@@ -3,7 +3,7 @@ looking down the axis towards its origin. Angles in radians; any leading batch d
 
 import jax.numpy as jnp
 
-from artsplat_jax.geometry._safe import EPS2, safe_normalize
+from artsplat_jax.geometry._safe import is_nonzero, safe_normalize
 
 
 def skew(v):
@@ -23,8 +23,7 @@ def rodrigues(axis, angle):
   axis [..., 3] is normalized inside (a zero axis gives I); angle [...] radians.
   """
   a = safe_normalize(axis)
-  ok = jnp.sum(axis * axis, axis=-1) > EPS2
-  theta = jnp.where(ok, angle, 0.0)
+  theta = jnp.where(is_nonzero(axis), angle, 0.0)
   K = skew(a)
   s = jnp.sin(theta)[..., None, None]
   c = (1.0 - jnp.cos(theta))[..., None, None]
