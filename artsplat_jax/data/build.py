@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from artsplat_jax.data import cameras, render, states, store
+from artsplat_jax.data import antialias, cameras, render, states, store
 from artsplat_jax.data.assets import load_object
 from artsplat_jax.data.procedural import CATEGORIES, generate_object
 
@@ -120,12 +120,17 @@ def build_object(job: dict) -> dict:
                 width=W, fov=plan["fov"], center=plan["center"].tolist(), scale=plan["scale"],
                 radius=plan["radius"], camera_distance=plan["distance"],
                 num_input_views=NUM_EVAL_INPUT if job["layout"] == EVAL else V,
-                locked_joints=obj.locked, **joint_meta(obj, plan))
+                locked_joints=obj.locked, supersample=job.get("supersample", 1),
+                **joint_meta(obj, plan))
     w = store.ObjectWriter(root, name, meta, plan["extrinsics"], np.broadcast_to(K, (S, V, 3, 3)))
     for s in range(S):
       scene = render.build_scene(obj, plan["states"][s], plan["center"], plan["scale"])
       for v in range(V):
-        out = render.render_frame(scene, None, plan["extrinsics"][s, v], K, H, W)
+        if job.get("supersample", 1) > 1:  # k x k rays per pixel (depth/part: centre ray)
+          out = antialias.render_frame_aa(scene, None, plan["extrinsics"][s, v], K, H, W,
+                                          job["supersample"])
+        else:
+          out = render.render_frame(scene, None, plan["extrinsics"][s, v], K, H, W)
         w.add(s, v, out["rgb"], out["depth"], out["part"])
     w.close()
     return dict(name=name, ok=True, error=None, seconds=time.time() - t0)
@@ -137,7 +142,7 @@ def build_object(job: dict) -> dict:
 def make_jobs(args) -> list[dict]:
   """The build's object list: procedural objects (balanced over categories) and PM folders."""
   common = dict(root=str(args.out), size=args.size, states=args.states, views=args.views,
-                max_joints=args.max_joints)
+                max_joints=args.max_joints, supersample=args.supersample)
   jobs = []
   cats = [c for c in (args.categories.split(",") if args.categories else CATEGORIES)]
   for c in cats:
@@ -198,6 +203,12 @@ def parse_args(argv=None):
   p.add_argument("--workers", type=int, default=max(1, mp.cpu_count()))
   p.add_argument("--seed", type=int, default=0)
   p.add_argument("--no-progress", action="store_true")
+  p.add_argument("--supersample", type=int, default=1,
+                 help="k: k x k box-filtered rays per pixel for rgb (antialiased GT); depth and "
+                      "part labels stay those of the pixel-centre ray (odd k)")
+  p.add_argument("--splits", default=None,
+                 help="comma list: build only these splits of the object list (names, seeds "
+                      "and cameras stay those of the full --train/--val/--test list)")
   a = p.parse_args(argv)
   if a.size <= 0:
     p.error(f"--size must be positive, got {a.size}")
@@ -208,6 +219,8 @@ def parse_args(argv=None):
     p.error(f"--views must be in [1, 48], got {a.views}")
   if a.states < 2:
     p.error(f"--states must be >= 2, got {a.states}")
+  if a.supersample < 1:
+    p.error(f"--supersample must be >= 1, got {a.supersample}")
   return a
 
 
@@ -217,6 +230,8 @@ def main(argv=None) -> int:
   root = args.out
   (root / "objects").mkdir(parents=True, exist_ok=True)
   jobs = make_jobs(args)
+  if args.splits:
+    jobs = [j for j in jobs if j["split"] in args.splits.split(",")]
   todo = [j for j in jobs if not store.is_complete(root, j["name"])]
   # cheap eval-layout test objects first, then val, then train: a partial build is usable
   todo.sort(key=lambda j: {"test": 0, "val": 1}.get(j["split"], 2))
