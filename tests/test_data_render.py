@@ -103,3 +103,129 @@ def test_cameras_layouts():
   assert np.all((ee[:4] >= 5) & (ee[:4] <= 60)) and np.all((ee[4:] >= 0) & (ee[4:] <= 90))
   top = cameras.look_at([90.0], [30.0], 1.0)
   assert np.all(np.isfinite(top))
+
+
+# --- the fast renderer (culled rays, batched views, table shading) against its reference twin ---
+
+def _assert_same(fast, ref, what):
+  for k in ("rgb", "depth", "part"):
+    assert fast[k].dtype == ref[k].dtype and fast[k].shape == ref[k].shape, (what, k)
+    # bitwise: the fast path must not change a single value
+    assert np.array_equal(fast[k].view(np.uint8), ref[k].view(np.uint8)), (
+        what, k, int((fast[k] != ref[k]).sum()))
+
+
+def _build_cameras(obj, seed, n_states=2):
+  """States and cameras as the dataset builder makes them (the object fills each view)."""
+  from artsplat_jax.data import build
+  plan = build.plan_object(obj, "train", seed, num_states=n_states)
+  return plan
+
+
+def _random_procedural(tmp_path, seed):
+  from artsplat_jax.data.procedural import CATEGORIES
+  rng = np.random.default_rng(seed)
+  cat = CATEGORIES[rng.integers(len(CATEGORIES))]
+  return load_object(generate_object(cat, int(rng.integers(1 << 20)), tmp_path / f"r{seed}"))
+
+
+@pytest.mark.parametrize("which", ["fixture", "procedural"])
+def test_fast_render_is_bit_identical_to_reference(tmp_path, which):
+  obj = load_object(FIX) if which == "fixture" else _random_procedural(tmp_path, 11)
+  plan = _build_cameras(obj, seed=5)
+  rng = np.random.default_rng(1)
+  for H, W in ((48, 48), (37, 52)):
+    K = cameras.intrinsics(H, W, plan["fov"])
+    for s in range(2):
+      scene = render.build_scene(obj, plan["states"][s], plan["center"], plan["scale"])
+      views = np.sort(rng.choice(plan["extrinsics"].shape[1], 12, replace=False))
+      ex = plan["extrinsics"][s, views]
+      batch = render.render_views(scene, None, ex, K, H, W)
+      for i, e in enumerate(ex):
+        ref = render.render_frame_reference(scene, None, e, K, H, W)
+        assert (ref["part"] >= 0).any()
+        _assert_same(render.render_frame(scene, None, e, K, H, W), ref, (obj.name, s, i))
+        _assert_same({k: v[i] for k, v in batch.items()}, ref, (obj.name, s, i, "views"))
+  # from the object (scene built inside), with per-view K [V, 3, 3]
+  K = cameras.intrinsics(40, 40, plan["fov"])
+  out = render.render_views(obj, plan["states"][1], plan["extrinsics"][1, :3], np.stack([K] * 3), 40, 40)
+  for i in range(3):
+    ref = render.render_frame_reference(obj, plan["states"][1], plan["extrinsics"][1, i], K, 40, 40)
+    _assert_same({k: v[i] for k, v in out.items()}, ref, "obj")
+
+
+def test_fast_render_close_and_inside_cameras(tmp_path):
+  """Cameras with geometry beside or behind them (no culling for that view) and far ones."""
+  obj = load_object(generate_object("cabinet", 4, tmp_path / "c"))
+  scene = render.build_scene(obj, np.full(len(obj.joints), 0.7))
+  K = cameras.intrinsics(40, 40, 60.0)
+  exs = cameras.look_at([0.0, 30.0, 10.0, 45.0], [10.0, -60.0, 100.0, 30.0], [0.05, 0.3, 0.6, 9.0])
+  out = render.render_views(scene, None, exs, K, 40, 40)
+  for i, e in enumerate(exs):
+    ref = render.render_frame_reference(scene, None, e, K, 40, 40)
+    _assert_same({k: v[i] for k, v in out.items()}, ref, i)
+    cand = render.candidate_pixels(scene, e, K, 40, 40)
+    hit = np.flatnonzero(ref["part"].reshape(-1) >= 0)
+    assert np.isin(hit, cand).all()
+  # the camera inside the object's box casts every ray; the far one only a small window
+  assert len(render.candidate_pixels(scene, exs[0], K, 40, 40)) == 40 * 40
+  assert len(render.candidate_pixels(scene, exs[3], K, 40, 40)) < 0.2 * 40 * 40
+
+
+def test_candidate_pixels_cover_every_hit_and_cull(tmp_path):
+  obj = _random_procedural(tmp_path, 3)
+  plan = _build_cameras(obj, seed=2)
+  H = W = 64
+  K = cameras.intrinsics(H, W, plan["fov"])
+  scene = render.build_scene(obj, plan["states"][0], plan["center"], plan["scale"])
+  ex = plan["extrinsics"][0]
+  cand = render.candidate_pixels(scene, ex, np.broadcast_to(K, (len(ex), 3, 3)), H, W)
+  assert np.all(np.diff(cand) > 0)
+  hits = np.concatenate([v * H * W + np.flatnonzero(
+      render.render_frame_reference(scene, None, e, K, H, W)["part"].reshape(-1) >= 0)
+      for v, e in enumerate(ex)])
+  assert np.isin(hits, cand).all()  # conservative
+  assert len(cand) < 0.8 * len(ex) * H * W  # and it does cull (the object fills ~1/3 of a view)
+
+
+def test_big_mesh_culling_by_triangle_runs(monkeypatch):
+  """Above _MAX_HULLS triangles, the boxes are AABBs of runs of triangles: still exact."""
+  obj = load_object(FIX)
+  monkeypatch.setattr(render, "_MAX_HULLS", 64)
+  scene = render.build_scene(obj, [0.6])
+  assert render._hulls(scene).shape[1:] == (8, 3) and len(render._hulls(scene)) <= 64
+  rng = np.random.default_rng(0)
+  K = cameras.intrinsics(40, 40, 45.0)
+  for e in _camera(scene, rng, n=4):
+    _assert_same(render.render_frame(scene, None, e, K, 40, 40),
+                 render.render_frame_reference(scene, None, e, K, 40, 40), "runs")
+
+
+def test_shade_tables_match_reference_with_mixed_materials(tmp_path):
+  """Textured, untextured and mixed scenes; random hits (including uv outside [0, 1])."""
+  obj = load_object(generate_object("microwave", 2, tmp_path / "m"))
+  rng = np.random.default_rng(0)
+  for mode in ("textured", "mixed", "untextured"):
+    scene = render.build_scene(obj, [0.3] * len(obj.joints))
+    if mode != "textured":
+      drop = rng.random(len(scene.face_tex)) < 0.5 if mode == "mixed" else slice(None)
+      scene.face_tex = scene.face_tex.copy()
+      scene.face_tex[drop] = -1
+    n = 5000
+    prim = rng.integers(0, len(scene.tris), n).astype(np.int32)
+    u = rng.uniform(-0.2, 1.2, n).astype(np.float32)
+    v = rng.uniform(-0.2, 1.2, n).astype(np.float32)
+    dirs = rng.standard_normal((n, 3)).astype(np.float32)
+    fast = render._shade(scene, prim, u, v, dirs)
+    ref = render._shade_reference(scene, prim, u, v, dirs)
+    assert fast.dtype == ref.dtype == np.float32
+    assert np.array_equal(fast.view(np.uint32), ref.view(np.uint32)), mode
+
+
+def test_frac_is_python_remainder_bitwise():
+  rng = np.random.default_rng(0)
+  x = np.concatenate([rng.standard_normal(200000) * 10.0 ** rng.integers(-8, 6, 200000),
+                      [0.0, -0.0, 1.0, -1.0, -2.0, 3.0, 1e-30, -1e-30, -1e-9, 0.5, -0.5,
+                       np.float32(1) - np.float32(2 ** -24), -np.float32(2 ** -24), 2.0 ** 23 + 1,
+                       -(2.0 ** 23) - 1, 2.0 ** 30, -(2.0 ** 30)]]).astype(np.float32)
+  np.testing.assert_array_equal(render._frac(x).view(np.uint32), (x % 1.0).view(np.uint32))

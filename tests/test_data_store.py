@@ -97,3 +97,61 @@ def test_multiprocess_build_matches_single_process(tmp_path):
     ra, rb = store.ObjectRecord(a, name), store.ObjectRecord(b, name)
     assert (ra.dir / "frames.bin").read_bytes() == (rb.dir / "frames.bin").read_bytes()
     np.testing.assert_array_equal(ra.extrinsics, rb.extrinsics)
+
+
+def _old_encode_frame(rgb, depth, part):
+  """The store's encoder before the fast PNG writer (PIL, adaptive filters): the reader must
+  decode both, to the same arrays."""
+  import io
+  import zlib
+  from PIL import Image
+  rgb8 = np.clip(np.round(np.asarray(rgb) * 255.0), 0, 255).astype(np.uint8)
+  buf = io.BytesIO()
+  Image.fromarray(rgb8).save(buf, format="PNG", compress_level=1)
+  depth = np.asarray(depth, np.float64)
+  fg = depth > 0
+  zmin, zmax = (float(depth[fg].min()), float(depth[fg].max())) if fg.any() else (0.0, 0.0)
+  span = max(zmax - zmin, 1e-12)
+  q = np.where(fg, np.round((depth - zmin) / span * 65534) + 1, 0).astype(np.uint16)
+  return [buf.getvalue(), zlib.compress(q.tobytes(), 3),
+          zlib.compress(np.asarray(part).astype(np.int8).tobytes(), 3)], (zmin, zmax)
+
+
+def test_fast_encoder_decodes_like_the_old_one(tmp_path):
+  """Rendered frames: the PNG writer gives a valid PNG of the same pixels, depth and part blobs
+  are byte-identical to the old encoder's, and the batched encoder equals frame by frame."""
+  from artsplat_jax.data.procedural import generate_object
+  obj = load_object(generate_object("oven", 1, tmp_path / "o"))
+  plan = build.plan_object(obj, "train", 0, num_states=2)
+  K = cameras.intrinsics(30, 44, plan["fov"])
+  out = render.render_views(obj, plan["states"][1], plan["extrinsics"][1, :6], K, 30, 44)
+  out["depth"][5] = 0.0  # a frame without foreground
+  out["part"][5] = -1
+  batch = store.encode_frames(out["rgb"], out["depth"], out["part"])
+  assert len(batch) == 6
+  for v in range(6):
+    new, zr = store.encode_frame(out["rgb"][v], out["depth"][v], out["part"][v])
+    assert batch[v][0] == new and batch[v][1] == zr
+    old, zr_old = _old_encode_frame(out["rgb"][v], out["depth"][v], out["part"][v])
+    assert zr == zr_old and new[1] == old[1] and new[2] == old[2]
+    a, b = store.decode_frame(new, zr, 30, 44), store.decode_frame(old, zr_old, 30, 44)
+    for k in a:
+      np.testing.assert_array_equal(a[k], b[k])
+    np.testing.assert_array_equal(a["rgb"], np.clip(np.round(out["rgb"][v] * 255.0), 0, 255).astype(np.uint8))
+  assert batch[5][1] == (0.0, 0.0)
+  with pytest.raises(ValueError, match="part labels"):
+    store.encode_frames(out["rgb"], out["depth"], out["part"] + 200)
+
+
+def test_png_writer_roundtrip_random():
+  import io
+  from PIL import Image
+  rng = np.random.default_rng(1)
+  for h, w in ((1, 1), (7, 13), (64, 3)):
+    a = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    b = store.png_rgb8(a)
+    img = Image.open(io.BytesIO(b))
+    assert img.format == "PNG" and img.mode == "RGB" and img.size == (w, h)
+    np.testing.assert_array_equal(np.asarray(img), a)
+  with pytest.raises(ValueError):
+    store.png_rgb8(np.zeros((4, 4, 3), np.float32))

@@ -123,15 +123,14 @@ def build_object(job: dict) -> dict:
                 locked_joints=obj.locked, supersample=job.get("supersample", 1),
                 **joint_meta(obj, plan))
     w = store.ObjectWriter(root, name, meta, plan["extrinsics"], np.broadcast_to(K, (S, V, 3, 3)))
-    for s in range(S):
+    for s in range(S):  # one scene (and BVH) per state
       scene = render.build_scene(obj, plan["states"][s], plan["center"], plan["scale"])
-      for v in range(V):
-        if job.get("supersample", 1) > 1:  # k x k rays per pixel (depth/part: centre ray)
-          out = antialias.render_frame_aa(scene, None, plan["extrinsics"][s, v], K, H, W,
-                                          job["supersample"])
-        else:
-          out = render.render_frame(scene, None, plan["extrinsics"][s, v], K, H, W)
-        w.add(s, v, out["rgb"], out["depth"], out["part"])
+      if job.get("supersample", 1) > 1:  # k x k rays per pixel (depth/part: centre ray)
+        out = antialias.render_views_aa(scene, None, plan["extrinsics"][s], K, H, W,
+                                        job["supersample"])
+      else:  # all views of the state cast in one batch
+        out = render.render_views(scene, None, plan["extrinsics"][s], K, H, W)
+      w.add_views(s, out["rgb"], out["depth"], out["part"])
     w.close()
     return dict(name=name, ok=True, error=None, seconds=time.time() - t0)
   except Exception as e:  # one broken object must not stop the build

@@ -11,7 +11,7 @@ root/objects/<name>/index.npy    [S, V, 6] int64: (offset, length) of rgb, depth
 root/objects/<name>/frames.bin   concatenated blobs
 ```
 Frame encoding (compact, decodable one frame at a time with a single pread):
-- rgb: PNG (uint8 [H, W, 3]);
+- rgb: PNG (uint8 [H, W, 3]; written by `png_rgb8`: filter type 0, zlib level 1);
 - depth: uint16 zlib, 0 = background, else zmin + (q - 1) / 65534 (zmax - zmin) with the
   frame's (zmin, zmax) from depth_range: error <= (zmax - zmin) / 131068 (~1e-5 of the extent);
 - part: int8 zlib (-1 background, 0 base, k part k).
@@ -27,6 +27,7 @@ import io
 import json
 import os
 import shutil
+import struct
 import zlib
 from pathlib import Path
 
@@ -37,26 +38,94 @@ VERSION = 1
 _Q = 65534
 
 
-def encode_frame(rgb, depth, part) -> tuple[list[bytes], tuple[float, float]]:
-  """rgb [H, W, 3] float in [0, 1] or uint8, depth [H, W] (0 = bg), part [H, W] int ->
-  ([png, depth blob, part blob], (zmin, zmax))."""
+def _png_chunk(tag: bytes, data: bytes) -> bytes:
+  return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data))
+
+
+def _png(raw, h: int, w: int) -> bytes:
+  """PNG of filtered RGB8 rows raw [h, 1 + 3 w] (C-contiguous; first byte of a row = filter)."""
+  return b"".join([_PNG_SIG, _png_chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)),
+                   _png_chunk(b"IDAT", zlib.compress(raw.data, 1)), _png_chunk(b"IEND", b"")])
+
+
+def _raw_rows(rgb8) -> np.ndarray:
+  """[..., H, W, 3] uint8 -> [..., H, 1 + 3 W]: PNG rows, each with filter type 0 (none)."""
+  *lead, h, w, _ = rgb8.shape
+  raw = np.zeros((*lead, h, 1 + 3 * w), np.uint8)
+  raw[..., 1:] = rgb8.reshape(*lead, h, 3 * w)
+  return raw
+
+
+def png_rgb8(rgb8) -> bytes:
+  """PNG bytes of an RGB uint8 image [H, W, 3]: 8-bit truecolour, every row with filter type 0
+  (none), one IDAT at zlib level 1. Any PNG reader decodes it (the store reads with PIL). On
+  the renderer's frames (white background, nearest-texel textures) it is about twice as fast
+  as PIL's adaptive filters and ~15% smaller."""
+  a = np.asarray(rgb8)
+  if a.dtype != np.uint8 or a.ndim != 3 or a.shape[2] != 3:
+    raise ValueError(f"png_rgb8: expected [H, W, 3] uint8, got {a.shape} {a.dtype}")
+  return _png(_raw_rows(a), a.shape[0], a.shape[1])
+
+
+_PNG_SIG = b"\x89PNG\r\n\x1a\n"
+
+
+def to_uint8(rgb) -> np.ndarray:
+  """float [0, 1] -> uint8 (round half to even, clipped); uint8 passes through."""
   rgb = np.asarray(rgb)
   if rgb.dtype != np.uint8:
     rgb = np.clip(np.round(rgb * 255.0), 0, 255).astype(np.uint8)
-  buf = io.BytesIO()
-  Image.fromarray(rgb).save(buf, format="PNG", compress_level=1)
-  depth = np.asarray(depth, np.float64)
-  fg = depth > 0
-  if fg.any():
-    zmin, zmax = float(depth[fg].min()), float(depth[fg].max())
-  else:
-    zmin, zmax = 0.0, 0.0
-  span = max(zmax - zmin, 1e-12)
-  q = np.where(fg, np.round((depth - zmin) / span * _Q) + 1, 0).astype(np.uint16)
+  return rgb
+
+
+def quantize_depth(depth) -> tuple[np.ndarray, list[tuple[float, float]]]:
+  """depth [..., H, W] (0 = background) -> (q uint16 [..., H, W], [(zmin, zmax)] per frame):
+  q = 0 on background, else round((z - zmin) / (zmax - zmin) * 65534) + 1 (in float64) with
+  the frame's own range ((0, 0) for a frame without foreground)."""
+  depth = np.asarray(depth)
+  H, W = depth.shape[-2:]
+  flat = depth.reshape(-1, H * W)
+  V = len(flat)
+  fgm = flat > 0
+  z = flat.astype(np.float64)
+  zmin = np.where(fgm, z, np.inf).min(1)
+  zmax = np.where(fgm, z, -np.inf).max(1)
+  has = fgm.any(1)
+  zmin, zmax = np.where(has, zmin, 0.0), np.where(has, zmax, 0.0)
+  span = np.maximum(zmax - zmin, 1e-12)
+  q = np.zeros((V, H * W), np.uint16)
+  fg = np.flatnonzero(fgm)
+  vi = fg // (H * W)
+  q.reshape(-1)[fg] = np.round((z.reshape(-1).take(fg) - zmin.take(vi)) / span.take(vi) * _Q) + 1
+  return q.reshape(depth.shape), [(float(a), float(b)) for a, b in zip(zmin, zmax)]
+
+
+def _check_part(part, fn):
   part = np.asarray(part)
   if part.min(initial=0) < -1 or part.max(initial=0) > 127:
-    raise ValueError(f"encode_frame: part labels must be in [-1, 127], got [{part.min()}, {part.max()}]")
-  return [buf.getvalue(), zlib.compress(q.tobytes(), 3), zlib.compress(part.astype(np.int8).tobytes(), 3)], (zmin, zmax)
+    raise ValueError(f"{fn}: part labels must be in [-1, 127], got [{part.min()}, {part.max()}]")
+  return part
+
+
+def encode_frame(rgb, depth, part) -> tuple[list[bytes], tuple[float, float]]:
+  """rgb [H, W, 3] float in [0, 1] or uint8, depth [H, W] (0 = bg), part [H, W] int ->
+  ([png, depth blob, part blob], (zmin, zmax))."""
+  part = _check_part(part, "encode_frame")
+  q, zr = quantize_depth(depth)
+  return [png_rgb8(to_uint8(rgb)), zlib.compress(q.tobytes(), 3),
+          zlib.compress(part.astype(np.int8).tobytes(), 3)], zr[0]
+
+
+def encode_frames(rgb, depth, part) -> list[tuple[list[bytes], tuple[float, float]]]:
+  """`encode_frame` of each of V frames (rgb [V, H, W, 3], depth [V, H, W], part [V, H, W]),
+  the per-pixel work done once over the batch; the same bytes as frame-by-frame."""
+  part = _check_part(part, "encode_frames").astype(np.int8)
+  rgb8 = to_uint8(rgb)
+  V, H, W = rgb8.shape[:3]
+  raw = _raw_rows(rgb8)
+  q, zr = quantize_depth(depth)
+  return [([_png(raw[v], H, W), zlib.compress(q[v].tobytes(), 3), zlib.compress(part[v].tobytes(), 3)],
+           zr[v]) for v in range(V)]
 
 
 def decode_frame(blobs, zrange, H, W) -> dict:
@@ -70,7 +139,8 @@ def decode_frame(blobs, zrange, H, W) -> dict:
 
 
 class ObjectWriter:
-  """Writes one object record; call `add(s, v, rgb, depth, part)` for every frame, then `close()`."""
+  """Writes one object record; call `add(s, v, rgb, depth, part)` for every frame (or
+  `add_views(s, ...)` for all views of a state), then `close()`."""
 
   def __init__(self, root, name: str, meta: dict, extrinsics, intrinsics):
     self.final = Path(root) / "objects" / name
@@ -88,7 +158,14 @@ class ObjectWriter:
     self.off = 0
 
   def add(self, s: int, v: int, rgb, depth, part):
-    blobs, zr = encode_frame(rgb, depth, part)
+    self._write(s, v, *encode_frame(rgb, depth, part))
+
+  def add_views(self, s: int, rgb, depth, part):
+    """Frames (s, 0..V'-1) at once: rgb [V', H, W, 3], depth [V', H, W], part [V', H, W]."""
+    for v, (blobs, zr) in enumerate(encode_frames(rgb, depth, part)):
+      self._write(s, v, blobs, zr)
+
+  def _write(self, s, v, blobs, zr):
     for k, b in enumerate(blobs):
       self.f.write(b)
       self.index[s, v, 2 * k] = self.off
