@@ -6,8 +6,12 @@
 
 `rays`: rays per second of `render_frame` (ray casting + shading, primary rays, one per pixel)
 over procedural objects of every category, with `--workers` processes rendering at once (the
-target is >= 2 M rays/s on 2 cores). `build`: wall time of the builder CLI for N procedural
-objects x 16 states x 48 views (target: 100 objects at 128^2 in <= 15 min on 2 cores).
+target is >= 2 M rays/s on 2 cores). A "ray" is an output pixel: the renderer casts only the
+rays that can hit the object (`render.candidate_pixels`; the rest are known background, same
+image), and the fraction actually cast is printed too. `--batch V` renders V views of a state per
+`render_views` call (the builder renders 48); `--reference` times `render_frame_reference` (every
+ray cast, the renderer before the fast path). `build`: wall time of the builder CLI for N
+procedural objects x 16 states x 48 views (target: 100 objects at 128^2 in <= 15 min on 2 cores).
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ import numpy as np
 
 
 def _render_worker(args):
-  size, frames, seed = args
+  size, frames, seed, batch, reference = args
   from artsplat_jax.data import build, cameras, render
   from artsplat_jax.data.assets import load_object
   from artsplat_jax.data.procedural import CATEGORIES, generate_object
@@ -39,25 +43,44 @@ def _render_worker(args):
     render.render_frame(sc, None, plan["extrinsics"][0, 0], K, size, size)  # build BVH
     scenes.append((sc, plan["extrinsics"][0], K))
   shutil.rmtree(tmp)
+  cast = 0
+  for f in range(frames):  # rays the fast path casts (counted outside the timed loop)
+    sc, ex, K = scenes[f % len(scenes)]
+    cast += len(render.candidate_pixels(sc, ex[f % len(ex)], K, size, size))
   t0 = time.perf_counter()
   c0 = time.process_time()
   n = 0
   hits = 0
-  for f in range(frames):
+  f = 0
+  while f < frames:
     sc, ex, K = scenes[f % len(scenes)]
-    out = render.render_frame(sc, None, ex[f % len(ex)], K, size, size)
-    n += size * size
+    if reference:
+      out = render.render_frame_reference(sc, None, ex[f % len(ex)], K, size, size)
+      m = 1
+    elif batch <= 1:
+      out = render.render_frame(sc, None, ex[f % len(ex)], K, size, size)
+      m = 1
+    else:
+      m = min(batch, frames - f)
+      out = render.render_views(sc, None, ex[np.arange(f, f + m) % len(ex)], K, size, size)
+    n += m * size * size
     hits += int((out["part"] >= 0).sum())
-  return n, hits, time.perf_counter() - t0, time.process_time() - c0
+    f += m
+  return n, hits, time.perf_counter() - t0, time.process_time() - c0, cast
 
 
 def bench_rays(a):
   with mp.get_context("spawn").Pool(a.workers) as pool:
-    res = pool.map(_render_worker, [(a.size, a.frames, 100 * k) for k in range(a.workers)])
+    res = pool.map(_render_worker, [(a.size, a.frames, 100 * k, a.batch, a.reference)
+                                    for k in range(a.workers)])
   n = sum(r[0] for r in res)
   hits = sum(r[1] for r in res)
   wall = max(r[2] for r in res)
-  print(f"rays: {a.workers} process(es), {n} rays at {a.size}^2 ({hits / n:.0%} hit the object) "
+  cast = 1.0 if a.reference else sum(r[4] for r in res) / n
+  how = ("render_frame_reference" if a.reference else
+         f"render_views x {a.batch}" if a.batch > 1 else "render_frame")
+  print(f"rays ({how}): {a.workers} process(es), {n} rays (output pixels) at {a.size}^2 "
+        f"({hits / n:.0%} hit the object, {cast:.0%} cast) "
         f"in {wall:.2f} s -> {n / wall / 1e6:.2f} M rays/s "
         f"({n / sum(r[2] for r in res) / 1e6:.2f} M rays/s per process); per CPU second "
         f"{n / sum(r[3] for r in res) / 1e6:.2f} M rays (x {a.workers} = "
@@ -112,6 +135,8 @@ def main(argv=None):
   r.add_argument("--size", type=int, default=128)
   r.add_argument("--workers", type=int, default=2)
   r.add_argument("--frames", type=int, default=96)
+  r.add_argument("--batch", type=int, default=1, help="views per render_views call (1: render_frame)")
+  r.add_argument("--reference", action="store_true", help="time render_frame_reference instead")
   b = sub.add_parser("build")
   b.add_argument("--objects", type=int, default=100)
   b.add_argument("--size", type=int, default=128)
