@@ -1,6 +1,13 @@
-"""Learning signal (slow): on procedural objects rendered on the fly with a fixed seed, stage-1
-loss falls clearly within a few hundred steps of a reduced tiny model; stage-2 steps (rendering
-loss through the GT-part articulation and the rasterizer) give finite, non-zero gradients."""
+"""Learning signal (slow): the tiny model's stage-1 loss falls clearly within a few hundred steps
+on a small fixed set of procedural examples (fixed seed), every supervised term with it; stage-2
+steps (rendering loss through the GT-part articulation and the rasterizer) give finite, non-zero
+gradients.
+
+Why a fixed set of examples: with fresh states and views every step the canonical frame (camera
+0) changes every time, and learning joint axes in it is the real, slow task (the tiny model needs
+thousands of steps, see benchmarks/RESULTS.md); whether data -> model -> losses -> optimizer
+learn at all is what a test can decide in minutes, and memorising a few examples decides it.
+"""
 
 import jax
 import numpy as np
@@ -28,26 +35,33 @@ def procedural_config(steps):
   return c
 
 
-def run(c, n, lpips_params=None):
+def run(c, n, lpips_params=None, fixed=0):
+  """n steps; with fixed > 0 the first `fixed` batches of the stream are cycled."""
   mesh = sh.make_mesh(1, 1, devices=jax.devices()[:1])
   setup = loop.build(c, mesh, lpips_params=lpips_params)
   it = data_lib.make_iterator(c.data, "train", process_index=0, process_count=1)
+  pool = [next(it) for _ in range(fixed)]
   state, ms = setup.state, []
-  for _ in range(n):
-    b = jax.tree.map(lambda x: jax.device_put(x, setup.batch_sharding), next(it))
+  for i in range(n):
+    host = pool[i % fixed] if fixed else next(it)
+    b = jax.tree.map(lambda x: jax.device_put(x, setup.batch_sharding), host)
     state, m = setup.step_fn(state, b, lpips_params)
     ms.append(jax.device_get(m))
   return ms
 
 
 def test_stage1_loss_falls():
-  n = 240
-  ms = run(procedural_config(n), n)
-  tot = np.array([m["total"] for m in ms])
-  assert np.all(np.isfinite(tot)) and all(m["update_ok"] == 1 for m in ms)
-  first, last = tot[:30].mean(), tot[-30:].mean()
-  print(f"stage-1 loss first-30 mean {first:.3f} -> last-30 mean {last:.3f}")
-  assert last < 0.6 * first, (first, last)
+  n, k = 200, 20
+  c = procedural_config(n)
+  c.model.overrides = dict(img_size=56)   # the tiny model itself (width 128, 4 layers) at 56²
+  ms = run(c, n, fixed=4)
+  assert all(m["update_ok"] == 1 for m in ms)
+  for term, factor in (("total", 0.5), ("pose", 0.7), ("depth", 0.7), ("joint", 0.5)):
+    v = np.array([m[term] for m in ms])
+    assert np.all(np.isfinite(v)), term
+    first, last = v[:k].mean(), v[-k:].mean()
+    print(f"stage-1 {term}: first-{k} mean {first:.3f} -> last-{k} mean {last:.3f}")
+    assert last < factor * first, (term, first, last)
 
 
 def test_stage2_steps_finite_gradients_through_rasterizer():
