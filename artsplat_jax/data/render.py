@@ -320,28 +320,29 @@ def _render(scene: RenderScene, extris, Ks, H: int, W: int, cull: bool = True) -
   every pixel's), hits are shaded together. -> dict of [V, H, W(, 3)]."""
   V = len(extris)
   n = H * W
-  dirs = np.empty((V * n, 3), np.float32)
-  zsc = np.empty(V * n, np.float64)
-  org = np.empty((V, 3), np.float32)
+  pix = candidate_pixels(scene, extris, Ks, H, W) if cull else np.arange(V * n)
+  cut = np.searchsorted(pix, np.arange(V + 1) * n)
+  dirs, zsc, org = [], [], []
   for v in range(V):  # exactly the rays of cameras.pixel_rays, view by view
     origin, d, zscale = pixel_rays(extris[v], Ks[v], H, W)
-    dirs[v * n:(v + 1) * n] = d
-    zsc[v * n:(v + 1) * n] = zscale
-    org[v] = origin.astype(np.float32)
+    loc = pix[cut[v]:cut[v + 1]] - v * n
+    dirs.append(d.take(loc, axis=0))
+    zsc.append(zscale.take(loc))
+    org.append(np.broadcast_to(origin.astype(np.float32), (len(loc), 3)))
   rgb = np.ones((V * n, 3), np.float32)
   depth = np.zeros(V * n, np.float32)
   part = np.full(V * n, -1, np.int32)
-  pix = candidate_pixels(scene, extris, Ks, H, W) if cull else np.arange(V * n)
   if len(pix):
-    d = dirs.take(pix, axis=0)
-    hit = scene.embree.run(org.take(pix // n, axis=0), d, output=1)
+    d = np.concatenate(dirs)
+    zsc = np.concatenate(zsc)
+    hit = scene.embree.run(np.concatenate(org), d, output=1)
     ok = np.flatnonzero(hit["primID"] >= 0)
     if ok.size:
       p = hit["primID"].take(ok)
       px = pix.take(ok)
       col = _shade(scene, p, hit["u"].take(ok), hit["v"].take(ok), d.take(ok, axis=0))
       rgb.view(_RGB)[:, 0][px] = col.view(_RGB)[:, 0]
-      depth[px] = hit["tfar"].take(ok) * zsc.take(px)
+      depth[px] = hit["tfar"].take(ok) * zsc.take(ok)
       part[px] = scene.face_part.take(p)
   return dict(rgb=rgb.reshape(V, H, W, 3), depth=depth.reshape(V, H, W), part=part.reshape(V, H, W))
 

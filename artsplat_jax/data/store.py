@@ -84,19 +84,22 @@ def quantize_depth(depth) -> tuple[np.ndarray, list[tuple[float, float]]]:
   the frame's own range ((0, 0) for a frame without foreground)."""
   depth = np.asarray(depth)
   H, W = depth.shape[-2:]
-  flat = depth.reshape(-1, H * W)
-  V = len(flat)
-  fgm = flat > 0
-  z = flat.astype(np.float64)
-  zmin = np.where(fgm, z, np.inf).min(1)
-  zmax = np.where(fgm, z, -np.inf).max(1)
-  has = fgm.any(1)
-  zmin, zmax = np.where(has, zmin, 0.0), np.where(has, zmax, 0.0)
+  n = H * W
+  flat = depth.reshape(-1)
+  V = len(flat) // n if n else 0
+  fg = np.flatnonzero(flat > 0)
+  z = flat.take(fg).astype(np.float64)
+  vi = fg // n
+  zmin, zmax = np.zeros(V), np.zeros(V)
+  counts = np.bincount(vi, minlength=V)
+  has = counts > 0
+  if fg.size:  # per-frame min / max over the frame's run of foreground values
+    st = (np.cumsum(counts) - counts)[has]
+    zmin[has] = np.minimum.reduceat(z, st)
+    zmax[has] = np.maximum.reduceat(z, st)
   span = np.maximum(zmax - zmin, 1e-12)
-  q = np.zeros((V, H * W), np.uint16)
-  fg = np.flatnonzero(fgm)
-  vi = fg // (H * W)
-  q.reshape(-1)[fg] = np.round((z.reshape(-1).take(fg) - zmin.take(vi)) / span.take(vi) * _Q) + 1
+  q = np.zeros(V * n, np.uint16)
+  q[fg] = np.round((z - zmin.take(vi)) / span.take(vi) * _Q) + 1
   return q.reshape(depth.shape), [(float(a), float(b)) for a, b in zip(zmin, zmax)]
 
 
