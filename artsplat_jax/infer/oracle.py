@@ -24,9 +24,14 @@ __all__ = ["ORACLE_POST", "ORACLE_EPS2D", "oracle_predictions", "pixel_footprint
 # GT joint values are exact per pixel, so parts sharing a joint line are separable by any value
 # difference (the default gaps are sized for the noise of predicted joint maps).
 ORACLE_POST = PostConfig(parts=PartConfig(split_gap=1e-4, split_gap_rad=1e-4))
-# The oracle's discs already cover the pixel footprint; a smaller 2D dilation than gsplat's 0.3
-# px^2 keeps silhouettes from bleeding one pixel outwards.
-ORACLE_EPS2D = 0.05
+# The oracle's discs already cover the pixel footprint (>= 0.35 px std in their own view), so
+# they need no screen-space low-pass: the rasterizer's 2D dilation only widens every disc's tail,
+# and where the discs of several input views overlap (most of the surface) those tails add up
+# past the silhouettes (measured: the mean alpha of the background pixels next to a target-view
+# silhouette is 0.43 at 0.05 px^2 against a true coverage of ~0.1, and that ring held ~60% of the
+# squared error). A tiny dilation remains only to keep the 2D covariance of discs seen edge-on
+# well conditioned.
+ORACLE_EPS2D = 0.01
 
 _COVER = 0.35     # disc std dev per unit of pixel spacing (blur vs. holes; eps2d adds to it)
 _THIN = 0.05      # normal-direction std dev relative to the in-plane footprint
