@@ -5,6 +5,10 @@ the closed-state (s = 0) bounding-box centre is the origin and scaled so that bo
 is `EXTENT` (= 1). Cameras (OpenCV w2c [3, 4], K [3, 3] pixels) are given in that frame; rays go
 through pixel centres (j + 0.5, i + 0.5), the rasterizer's convention.
 
+Speed: only the rays that can hit (`candidate_pixels`: pixel centres inside a projected
+triangle's box) are cast, all views of a call in one embree batch, shaded with per-face tables;
+the result is bit-identical to `render_frame_reference` (every ray, the straightforward code).
+
 Shading: texture (nearest texel, wrapped uv) or material colour, times ambient + Lambert from two
 fixed world lights (view-independent, so the same surface point looks the same from every view),
 on a white background.
@@ -46,6 +50,8 @@ class RenderScene:
   texture id), face_uv [F, 3, 2] float32 (face_uvb: uv0, uv1 - uv0, uv2 - uv0), lam_front /
   lam_back [F] ambient + Lambert of the face's two sides, and a flat texel pool tex_pool [T, 3] float32 with
   per-texture tex_offset / tex_h / tex_w [n_tex] int64 (so shading is one vectorized gather).
+  The embree scene, the culling boxes and the shading tables are derived from these arrays on
+  first use and cached: treat a scene as read-only once rendered (build a new one instead).
   """
   tris: np.ndarray
   face_part: np.ndarray
