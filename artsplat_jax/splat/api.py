@@ -186,6 +186,26 @@ def render_views(means, quats, scales, opacities, sh, viewmats, Ks, height: int,
                          f"{tile_capacity} must be >= 1")
 
     backend = resolve_backend(backend)
+    if backend == "native":
+        # C++ kernels for every stage (splat/cpu.py); same lists, pixels and gradients.
+        from artsplat_jax.splat import cpu
+        degree = sh_degree_from_coeffs(sh.shape[1]) if sh_degree is None else int(sh_degree)
+        if degree > sh_degree_from_coeffs(sh.shape[1]):
+            raise ValueError(f"splat.render_views: sh_degree={degree} > stored degree "
+                             f"{sh_degree_from_coeffs(sh.shape[1])}")
+        acc, trans, counts = cpu.render_native(
+            means, quats, scales, opacities, sh, viewmats, Ks, grid, capacity=capacity,
+            tile_capacity=tile_capacity, max_alpha=max_alpha, near=near, far=far,
+            eps2d=eps2d, antialiased=antialiased, degree=degree)
+        color, alpha, depth, exp_depth = _finish(jnp.moveaxis(acc, -1, 0), trans, background,
+                                                 dtype)
+        counts = counts.reshape(c, grid.num_tiles)
+        n_pairs = jnp.sum(counts, axis=1)
+        overflow = (jnp.sum(n_pairs) > capacity) | (jnp.max(counts, initial=0) > tile_capacity)
+        return RenderResult(
+            color=color, alpha=alpha, depth=depth, expected_depth=exp_depth,
+            overflow=jnp.broadcast_to(overflow, (c,)), n_pairs=n_pairs,
+            max_tile_count=jnp.max(counts, axis=1))
     proj, colors = _project_all(means, quats, scales, opacities, sh, viewmats, Ks, height,
                                 width, near=near, far=far, eps2d=eps2d,
                                 antialiased=antialiased, sh_degree=sh_degree)

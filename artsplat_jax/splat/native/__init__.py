@@ -1,5 +1,5 @@
-"""Native CPU compositor: builds `composite_cpu.cc` once with the system C++ compiler, loads it
-and registers its XLA FFI handlers.
+"""Native CPU kernels: builds `composite_cpu.cc`, `project_cpu.cc` and `raster_cpu.cc` into one
+library with the system C++ compiler (once), loads it and registers its XLA FFI handlers.
 
 The library is cached per (source hash, jaxlib version, CPU flags) under
 $ARTSPLAT_CACHE_DIR (default ~/.cache/artsplat_jax). If no compiler is available or the build
@@ -22,7 +22,8 @@ from pathlib import Path
 
 import jax
 
-_SRC = Path(__file__).with_name("composite_cpu.cc")
+_SRCS = tuple(Path(__file__).with_name(f) for f in
+              ("composite_cpu.cc", "project_cpu.cc", "raster_cpu.cc"))
 TARGETS = {
     ("fwd", "float32"): "ArtsplatCompositeFwdF32",
     ("fwd", "float64"): "ArtsplatCompositeFwdF64",
@@ -30,6 +31,17 @@ TARGETS = {
     ("bwd", "float64"): "ArtsplatCompositeBwdF64",
     ("bin", "float32"): "ArtsplatBinF32",
     ("bin", "float64"): "ArtsplatBinF64",
+    # render() pipeline: projection + SH, CSR binning, image-layout compositor.
+    ("project_fwd", "float32"): "ArtsplatProjectFwdF32",
+    ("project_fwd", "float64"): "ArtsplatProjectFwdF64",
+    ("project_bwd", "float32"): "ArtsplatProjectBwdF32",
+    ("project_bwd", "float64"): "ArtsplatProjectBwdF64",
+    ("bin_csr", "float32"): "ArtsplatBinCsrF32",
+    ("bin_csr", "float64"): "ArtsplatBinCsrF64",
+    ("raster_fwd", "float32"): "ArtsplatRasterFwdF32",
+    ("raster_fwd", "float64"): "ArtsplatRasterFwdF64",
+    ("raster_bwd", "float32"): "ArtsplatRasterBwdF32",
+    ("raster_bwd", "float64"): "ArtsplatRasterBwdF64",
 }
 
 
@@ -48,7 +60,12 @@ _FLAGS = ["-O3", "-march=native", "-std=c++17", "-shared", "-fPIC", "-pthread",
           # loops. Neither changes any IEEE result (unlike -ffast-math).
           "-fno-math-errno", "-fno-trapping-math"]
 if platform.machine().lower() in ("x86_64", "amd64"):
-    _FLAGS.append("-mprefer-vector-width=512")  # one 16-float row per AVX-512 register
+    # GCC tunes some CPUs (e.g. the znver1 it detects on AMD VMs) for 128-bit vectors; ask for
+    # the widest the CPU has (AVX2: one 8-pixel half row per register; AVX-512: 16 floats).
+    _FLAGS.append("-mprefer-vector-width=512")
+# If -march=native is refused (old compiler, unusual CPU), retry with these portable flags.
+_FALLBACK_FLAGS = ["-O3", "-std=c++17", "-shared", "-fPIC", "-pthread", "-fno-math-errno",
+                   "-fno-trapping-math"]
 
 
 def _extra_flags() -> list[str]:
@@ -57,13 +74,14 @@ def _extra_flags() -> list[str]:
 
 def _library_path() -> Path:
     key = hashlib.sha256()
-    key.update(_SRC.read_bytes())
+    for src in _SRCS:
+        key.update(src.read_bytes())
     key.update(" ".join(_FLAGS + _extra_flags()).encode())
     key.update(jax.__version__.encode())
     key.update(_cpu_flags().encode())
     key.update(platform.machine().encode())
     root = Path(os.environ.get("ARTSPLAT_CACHE_DIR", Path.home() / ".cache" / "artsplat_jax"))
-    return root / f"composite_cpu_{key.hexdigest()[:16]}.so"
+    return root / f"artsplat_cpu_{key.hexdigest()[:16]}.so"
 
 
 def _build(out: Path) -> None:
@@ -74,13 +92,18 @@ def _build(out: Path) -> None:
     # Build into a temporary file and rename: concurrent processes never load a partial file.
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
     os.close(fd)
-    cmd = [cxx, *_FLAGS, *_extra_flags(), f"-I{jax.ffi.include_dir()}", str(_SRC), "-o", tmp]
-    try:
-        subprocess.run(cmd, check=True, capture_output=True, text=True)
-        os.replace(tmp, out)
-    except subprocess.CalledProcessError as e:
-        os.unlink(tmp)
-        raise RuntimeError(f"building {_SRC.name} failed:\n{e.stderr[-2000:]}") from e
+    srcs = [str(s) for s in _SRCS]
+    errors = []
+    for flags in (_FLAGS, _FALLBACK_FLAGS):
+        cmd = [cxx, *flags, *_extra_flags(), f"-I{jax.ffi.include_dir()}", *srcs, "-o", tmp]
+        try:
+            subprocess.run(cmd, check=True, capture_output=True, text=True)
+            os.replace(tmp, out)
+            return
+        except (subprocess.CalledProcessError, OSError) as e:
+            errors.append(getattr(e, "stderr", None) or str(e))
+    os.unlink(tmp)
+    raise RuntimeError(f"building the native kernels failed:\n{errors[-1][-2000:]}")
 
 
 @functools.lru_cache(maxsize=None)
