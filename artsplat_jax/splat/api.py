@@ -197,8 +197,11 @@ def render_views(means, quats, scales, opacities, sh, viewmats, Ks, height: int,
             means, quats, scales, opacities, sh, viewmats, Ks, grid, capacity=capacity,
             tile_capacity=tile_capacity, max_alpha=max_alpha, near=near, far=far,
             eps2d=eps2d, antialiased=antialiased, degree=degree)
-        color, alpha, depth, exp_depth = _finish(jnp.moveaxis(acc, -1, 0), trans, background,
-                                                 dtype)
+        bg = jnp.ones((3,), dtype) if background is None else jnp.asarray(background, dtype)
+        color = acc[..., :3] + trans[..., None] * bg
+        alpha = 1.0 - trans
+        depth = acc[..., 3]
+        exp_depth = depth / jnp.maximum(alpha, 1e-10)
         counts = counts.reshape(c, grid.num_tiles)
         n_pairs = jnp.sum(counts, axis=1)
         overflow = (jnp.sum(n_pairs) > capacity) | (jnp.max(counts, initial=0) > tile_capacity)

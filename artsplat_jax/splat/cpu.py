@@ -77,16 +77,16 @@ def project(means, quats, scales, opacities, sh, viewmats, Ks, cfg: ProjectConfi
 
 def _project_vjp_fwd(means, quats, scales, opacities, sh, viewmats, Ks, cfg):
     out = _project_fwd_call(means, quats, scales, opacities, sh, viewmats, Ks, cfg)
-    return out, (means, quats, scales, opacities, sh, viewmats, Ks)
+    return out, (means, quats, scales, opacities, sh, viewmats, Ks, out[0])
 
 
 def _project_vjp_bwd(cfg, res, cts):
-    means, quats, scales, opacities, sh, viewmats, Ks = res
+    inputs, rec = res[:7], res[7]
     d_rec = cts[0]
-    dt = means.dtype
-    out = tuple(jax.ShapeDtypeStruct(x.shape, dt) for x in res)
+    dt = rec.dtype
+    out = tuple(jax.ShapeDtypeStruct(x.shape, dt) for x in inputs)
     return jax.ffi.ffi_call(_target("project_bwd", dt), out, vmap_method="sequential")(
-        *res, jnp.asarray(d_rec, dt), **_project_attrs(cfg))
+        *inputs, rec, jnp.asarray(d_rec, dt), **_project_attrs(cfg))
 
 
 project.defvjp(_project_vjp_fwd, _project_vjp_bwd)

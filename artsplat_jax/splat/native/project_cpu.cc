@@ -3,8 +3,8 @@
 // Twin of projection.project_gaussians + sh.sh_to_color (the XLA reference, which also runs on
 // GPU/TPU): same culling, same opacity-aware screen boxes, same tile rectangles as
 // tiles.tile_rects, same masking of culled Gaussians (finite placeholders, zero gradients).
-// The backward pass recomputes the per-Gaussian forward quantities (no residuals besides the
-// inputs) and applies the chain rule by hand; camera gradients (viewmat, K) are reduced over
+// The backward pass recomputes the per-Gaussian forward quantities from the inputs (and takes
+// validity and the colour clamp from the forward's records) and applies the chain rule by hand; camera gradients (viewmat, K) are reduced over
 // fixed blocks of Gaussians in double precision and summed in block order, so results do not
 // depend on the thread count.
 //
@@ -175,9 +175,11 @@ struct Fwd {
   T rgb_raw[3];            // SH sum + 0.5 before the clamp
 };
 
+// with_sh = false skips the SH sum (the backward takes the clamp mask from the forward's
+// colours instead of re-reading the coefficients).
 template <typename T>
 void Forward1(const T* mu, const T* q, const T* s, T o, const T* sh, const Camera<T>& cam,
-              const Settings& st, Fwd<T>& f) {
+              const Settings& st, Fwd<T>& f, bool with_sh = true) {
   // Quaternion -> rotation (zero quaternion -> identity).
   const T n2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
   f.q_ok = n2 > T(1e-24);
@@ -267,14 +269,14 @@ void Forward1(const T* mu, const T* q, const T* s, T o, const T* sh, const Camer
     f.dir[0] = f.dir[1] = T(0);
     f.dir[2] = T(1);
   }
+  if (!with_sh) return;
   T basis[25];
   ShBasis<T>(f.dir[0], f.dir[1], f.dir[2], static_cast<int>(st.degree), basis);
   const int kd = static_cast<int>((st.degree + 1) * (st.degree + 1));
-  for (int ch = 0; ch < 3; ++ch) {
-    T acc = T(0);
-    for (int kk = 0; kk < kd; ++kk) acc += basis[kk] * sh[kk * 3 + ch];
-    f.rgb_raw[ch] = acc + T(0.5);
-  }
+  T acc[3] = {T(0), T(0), T(0)};
+  for (int kk = 0; kk < kd; ++kk)
+    for (int ch = 0; ch < 3; ++ch) acc[ch] += basis[kk] * sh[kk * 3 + ch];
+  for (int ch = 0; ch < 3; ++ch) f.rgb_raw[ch] = acc[ch] + T(0.5);
 }
 
 // Screen box / tile rectangle (non-differentiable) and the record; returns validity.
@@ -320,14 +322,6 @@ void Emit(const Fwd<T>& f, const Settings& st, T* rec, int32_t* rect) {
   rect[1] = clip(std::ceil((f.m2[0] + rx) / ts), st.grid_w);
   rect[2] = clip(std::floor((f.m2[1] - ry) / ts), st.grid_h);
   rect[3] = clip(std::ceil((f.m2[1] + ry) / ts), st.grid_h);
-}
-
-template <typename T>
-bool EmitValid(const Fwd<T>& f, const Settings& st) {
-  T rec[kRec];
-  int32_t rect[4];
-  Emit(f, st, rec, rect);
-  return rec[5] != T(0) || rect[1] > rect[0];
 }
 
 Settings MakeSettings(int64_t width, int64_t height, int64_t grid_w, int64_t grid_h,
@@ -570,7 +564,8 @@ void Backward1(const T* mu, const T* q, const T* s, T o, const T* sh, const Came
 template <typename T, ffi::DataType DT>
 ffi::Error ProjectBwd(ffi::Buffer<DT> means, ffi::Buffer<DT> quats, ffi::Buffer<DT> scales,
                       ffi::Buffer<DT> opac, ffi::Buffer<DT> sh, ffi::Buffer<DT> viewmats,
-                      ffi::Buffer<DT> ks, ffi::Buffer<DT> d_rec, ffi::ResultBuffer<DT> d_means,
+                      ffi::Buffer<DT> ks, ffi::Buffer<DT> recs, ffi::Buffer<DT> d_rec,
+                      ffi::ResultBuffer<DT> d_means,
                       ffi::ResultBuffer<DT> d_quats, ffi::ResultBuffer<DT> d_scales,
                       ffi::ResultBuffer<DT> d_opac, ffi::ResultBuffer<DT> d_sh,
                       ffi::ResultBuffer<DT> d_viewmats, ffi::ResultBuffer<DT> d_ks,
@@ -590,6 +585,7 @@ ffi::Error ProjectBwd(ffi::Buffer<DT> means, ffi::Buffer<DT> quats, ffi::Buffer<
   const T* o = opac.typed_data();
   const T* shd = sh.typed_data();
   const T* dr = d_rec.typed_data();
+  const T* rc = recs.typed_data();
   std::vector<Camera<T>> cams;
   for (int64_t c = 0; c < ncam; ++c)
     cams.push_back(LoadCamera<T>(viewmats.typed_data() + 16 * c, ks.typed_data() + 9 * c,
@@ -617,8 +613,13 @@ ffi::Error ProjectBwd(ffi::Buffer<DT> means, ffi::Buffer<DT> quats, ffi::Buffer<
         bool any = false;
         for (int i = 0; i < 10; ++i) any |= drg[i] != T(0);
         if (!any) continue;
-        Forward1<T>(mu + 3 * g, q + 4 * g, s + 3 * g, o[g], shd + g * ncoef * 3, cams[c], st, f);
-        const bool valid = EmitValid<T>(f, st);
+        Forward1<T>(mu + 3 * g, q + 4 * g, s + 3 * g, o[g], shd + g * ncoef * 3, cams[c], st, f,
+                    /*with_sh=*/false);
+        // From the forward's record: culled instances have opacity 0 (valid ones >= 1/255);
+        // colour > 0 <=> the SH sum + 0.5 was above the clamp.
+        const T* rcg = rc + (c * n + g) * kRec;
+        const bool valid = rcg[5] != T(0);
+        for (int ch = 0; ch < 3; ++ch) f.rgb_raw[ch] = rcg[6 + ch];
         Backward1<T>(mu + 3 * g, q + 4 * g, s + 3 * g, o[g], shd + g * ncoef * 3, cams[c], st,
                      f, valid, drg, dmu + 3 * g, dq + 4 * g, ds + 3 * g, dop + g,
                      dsh + g * ncoef * 3, pc, pc + 9, pc + 12);
@@ -663,7 +664,7 @@ ffi::Error ProjectBwd(ffi::Buffer<DT> means, ffi::Buffer<DT> quats, ffi::Buffer<
   ffi::Ffi::Bind()                                                                        \
       .Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>()               \
       .Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>()               \
-      .Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>()                                      \
+      .Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>().Arg<ffi::Buffer<DT>>()               \
       .Ret<ffi::Buffer<DT>>().Ret<ffi::Buffer<DT>>().Ret<ffi::Buffer<DT>>()               \
       .Ret<ffi::Buffer<DT>>().Ret<ffi::Buffer<DT>>().Ret<ffi::Buffer<DT>>()               \
       .Ret<ffi::Buffer<DT>>() ARTSPLAT_PROJ_ATTRS

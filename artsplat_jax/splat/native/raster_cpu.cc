@@ -150,11 +150,11 @@ inline int HalfMask(const Entry<T>& e, T dy) {
 // auto-vectoriser emits for the conditional updates (slow on AMD). Same operations in the
 // same order per pixel, so both give the scalar semantics of the XLA twin.
 
+// Returns true when every pixel of the half row has terminated.
 template <typename T>
-inline int FwdHalf(const Entry<T>& e, T dy, const T* lx, T max_alpha, int32_t kl, T* trp,
+inline bool FwdHalf(const Entry<T>& e, T dy, const T* lx, T max_alpha, int32_t kl, T* trp,
                    int32_t* dn, int32_t* lp, T (*acp)[kPix], int base) {
   alignas(64) T w8[kHalf];
-  int stops = 0;
   for (int px = 0; px < kHalf; ++px) {
     const T dx = e.mxo - lx[px];
     const T sigma = T(0.5) * (e.a * dx * dx + e.c * dy * dy) + e.b * dx * dy;
@@ -167,11 +167,12 @@ inline int FwdHalf(const Entry<T>& e, T dy, const T* lx, T max_alpha, int32_t kl
     trp[px] = blend ? t_next : trp[px];
     dn[px] = stop ? -1 : dn[px];
     lp[px] = blend ? kl : lp[px];
-    stops += stop ? 1 : 0;
   }
   for (int q = 0; q < kNF; ++q)
     for (int px = 0; px < kHalf; ++px) acp[q][base + px] += w8[px] * e.f[q];
-  return stops;
+  bool all_done = true;
+  for (int px = 0; px < kHalf; ++px) all_done &= dn[px] != 0;
+  return all_done;
 }
 
 typedef float v8f __attribute__((vector_size(32)));
@@ -206,11 +207,13 @@ inline v8f ExpNegV(v8f x) {
 inline v8f Select(v8i m, v8f a, v8f b) { return m ? a : b; }
 
 template <>
-inline int FwdHalf<float>(const Entry<float>& e, float dy, const float* lx, float max_alpha,
+inline bool FwdHalf<float>(const Entry<float>& e, float dy, const float* lx, float max_alpha,
                           int32_t kl, float* trp, int32_t* dn, int32_t* lp,
                           float (*acp)[kPix], int base) {
   const v8f dx = e.mxo - LoadV(lx);
-  const v8f sigma = 0.5f * (e.a * dx * dx + e.c * dy * dy) + e.b * dx * dy;
+  // sigma = 1/2 (a dx^2 + c dy^2) + b dx dy, factored to two FMAs per lane (rounding
+  // differs from the XLA twin's by an ulp or so).
+  const v8f sigma = dx * (0.5f * e.a * dx + e.b * dy) + 0.5f * e.c * dy * dy;
   const v8f zero = Splat(0.0f);
   const v8f raw = e.o * ExpNegV(-(sigma > zero ? sigma : zero));
   const v8f alpha = raw < max_alpha ? raw : Splat(max_alpha);
@@ -222,16 +225,18 @@ inline int FwdHalf<float>(const Entry<float>& e, float dy, const float* lx, floa
   const v8i blend = ok & ~stop;
   const v8f w = Select(blend, alpha * tv, zero);
   StoreV(trp, Select(blend, t_next, tv));
-  StoreV(dn, d | stop);
+  const v8i dnew = d | stop;
+  StoreV(dn, dnew);
   const v8i l = LoadV(lp);
   StoreV(lp, blend ? v8i{} + kl : l);
   for (int q = 0; q < kNF; ++q) {
     float* a = acp[q] + base;
     StoreV(a, LoadV(a) + w * e.f[q]);
   }
-  int stops = 0;
-  for (int i = 0; i < kHalf; ++i) stops -= stop[i];
-  return stops;
+  // All 8 lanes done <=> the AND of the mask words is all ones (cheaper than a lane count).
+  uint64_t w4[4];
+  std::memcpy(w4, &dnew, sizeof(w4));
+  return (w4[0] & w4[1] & w4[2] & w4[3]) == ~uint64_t(0);
 }
 
 // Backward half row: accumulates the 10 partial derivatives per lane into dl.
@@ -276,7 +281,7 @@ inline void BwdHalf<float>(const Entry<float>& e, float dy, const float* lx, flo
                            float (*dl)[kHalf]) {
   const v8f zero = Splat(0.0f);
   const v8f dx = e.mxo - LoadV(lx);
-  const v8f sigma = 0.5f * (e.a * dx * dx + e.c * dy * dy) + e.b * dx * dy;
+  const v8f sigma = dx * (0.5f * e.a * dx + e.b * dy) + 0.5f * e.c * dy * dy;
   const v8f gauss = ExpNegV(-(sigma > zero ? sigma : zero));
   const v8f raw = e.o * gauss;
   const v8f alpha = raw < max_alpha ? raw : Splat(max_alpha);
@@ -402,15 +407,21 @@ struct Geometry {
 
 template <typename T>
 void ForwardTile(const T* rec, const int32_t* list, int64_t beg, int64_t end, int64_t ninst,
-                 T ox, T oy, T max_alpha, T* tr, T (*ac)[kPix], int32_t* ls) {
+                 T ox, T oy, int nx, int ny, T max_alpha, T* tr, T (*ac)[kPix], int32_t* ls) {
   alignas(64) int32_t done[kPix];  // -1 once the pixel has terminated
-  int live[2 * kTile];  // not-yet-terminated pixels per half row
+  bool live[2 * kTile];  // half row still has a pixel that has not terminated
   std::fill(tr, tr + kPix, T(1));
   std::fill(&ac[0][0], &ac[0][0] + kNF * kPix, T(0));
-  std::fill(done, done + kPix, 0);
   std::fill(ls, ls + kPix, -1);
-  std::fill(live, live + 2 * kTile, kHalf);
-  int n_live = kPix;
+  // Pixels of an edge tile outside the image (nx x ny is the inside) are cropped from every
+  // output: mark them terminated so that they never keep the tile's loop going.
+  for (int py = 0; py < kTile; ++py)
+    for (int px = 0; px < kTile; ++px) done[py * kTile + px] = (px < nx && py < ny) ? 0 : -1;
+  int n_live = 0;
+  for (int hr = 0; hr < 2 * kTile; ++hr) {
+    live[hr] = (hr / 2) < ny && (hr % 2) * kHalf < nx;
+    n_live += live[hr];
+  }
   Entry<T> e;
   for (int64_t k = beg; k < end && n_live > 0; ++k) {
     if (k + kPrefetch < end) {
@@ -422,16 +433,17 @@ void ForwardTile(const T* rec, const int32_t* list, int64_t beg, int64_t end, in
     if (!LoadEntry<T>(rec + g * kRec, ox, oy, e)) continue;
     const int32_t kl = static_cast<int32_t>(k - beg);
     for (int py = e.y0; py < e.y1; ++py) {
-      if (live[2 * py] + live[2 * py + 1] == 0) continue;
+      if (!live[2 * py] && !live[2 * py + 1]) continue;
       const T dy = e.myo - (T(py) + T(0.5));
       const int mask = HalfMask<T>(e, dy);
       for (int h = 0; h < 2; ++h) {
-        if (!(mask & (1 << h)) || live[2 * py + h] == 0) continue;
+        if (!(mask & (1 << h)) || !live[2 * py + h]) continue;
         const int base = py * kTile + h * kHalf;
-        const int stops = FwdHalf<T>(e, dy, Lanes<T>::x + h * kHalf, max_alpha, kl, tr + base,
-                                     done + base, ls + base, ac, base);
-        live[2 * py + h] -= stops;
-        n_live -= stops;
+        if (FwdHalf<T>(e, dy, Lanes<T>::x + h * kHalf, max_alpha, kl, tr + base, done + base,
+                       ls + base, ac, base)) {
+          live[2 * py + h] = false;
+          --n_live;
+        }
       }
     }
   }
@@ -464,9 +476,10 @@ ffi::Error RasterFwd(ffi::Buffer<DT> recs, ffi::Buffer<ffi::S32> lists,
     for (int64_t t = next.fetch_add(1); t < nt; t = next.fetch_add(1)) {
       const int64_t cam = t / tpc, tt = t % tpc;
       const int64_t x0 = (tt % gw) * kTile, y0 = (tt / gw) * kTile;
-      ForwardTile<T>(rec, list, off[t], off[t + 1], ninst, T(x0), T(y0), max_alpha, tr, ac, ls);
       const int64_t ny = std::min<int64_t>(kTile, height - y0);
       const int64_t nx = std::min<int64_t>(kTile, width - x0);
+      ForwardTile<T>(rec, list, off[t], off[t + 1], ninst, T(x0), T(y0), static_cast<int>(nx),
+                     static_cast<int>(ny), max_alpha, tr, ac, ls);
       for (int64_t py = 0; py < ny; ++py) {
         const int64_t row = (cam * height + y0 + py) * width + x0;
         for (int64_t px = 0; px < nx; ++px) {
