@@ -61,13 +61,27 @@ def _pair_stats(args, size, out, tile_capacity, backend):
     grid = tile_grid(size, size)
     rects = np.asarray(tile_rects(proj.means2d, proj.radii, grid))[valid]
     if backend == "native":
-        # Whole 16-pixel rows of the alpha >= 1/255 band of each entry, per covered tile.
+        # 8-pixel half rows (in covered tiles) that each entry's widened alpha >= 1/255 chord
+        # reaches: what the native compositor evaluates at most (splat/native/raster_cpu.cc).
         l2 = 2 * log_term * 1.0001 + 1e-4
         ey = np.sqrt(l2 * con[:, 0] / det_conic) + 1
-        v = np.asarray(proj.means2d, np.float64)[valid, 1]
-        lo = np.clip(np.floor(v - ey - 0.5), rects[:, 2] * 16, rects[:, 3] * 16)
-        hi = np.clip(np.ceil(v + ey - 0.5) + 1, rects[:, 2] * 16, rects[:, 3] * 16)
-        evaluated = float(np.sum((rects[:, 1] - rects[:, 0]) * 16 * np.maximum(hi - lo, 0)))
+        uv = np.asarray(proj.means2d, np.float64)[valid]
+        a, b = con[:, 0], con[:, 1]
+        lo = np.maximum(np.floor(uv[:, 1] - ey - 0.5), rects[:, 2] * 16)
+        hi = np.minimum(np.ceil(uv[:, 1] + ey - 0.5) + 1, rects[:, 3] * 16)
+        xmin, xmax = rects[:, 0] * 16, rects[:, 1] * 16 - 1
+        evaluated = 0.0
+        for k in range(int(np.max(hi - lo, initial=0))):
+            row = lo + k
+            live = row < hi
+            dy = uv[:, 1] - (row + 0.5)
+            disc = a * l2 - det_conic * dy * dy
+            live &= disc >= 0
+            cen = uv[:, 0] - 0.5 + b / a * dy
+            half = np.sqrt(np.maximum(disc, 0)) / a + 1
+            first = np.floor(np.maximum(cen - half, xmin) / 8)
+            last = np.floor(np.minimum(cen + half, xmax) / 8)
+            evaluated += 8.0 * float(np.sum(np.where(live, np.maximum(last - first + 1, 0), 0)))
     else:
         # Lockstep: every tile of a group runs to the group's busiest tile (chunk-rounded).
         counts = np.zeros((grid.grid_h, grid.grid_w), np.int64)
