@@ -209,10 +209,9 @@ def test_overflow_is_reported_and_retry_gives_the_exact_image(backend):
     assert bool(small_cap.overflow) and bool(small_tile.overflow)
     assert int(small_cap.n_pairs) == int(ref.n_pairs)            # counts are exact anyway
     assert int(small_tile.max_tile_count) == int(ref.max_tile_count)
-    # Truncated lists give an incomplete image (flagged). The native binning needs no pair
-    # buffer, so there only the per-tile bound truncates; the flag has the same meaning.
-    bad = (small_cap, small_tile) if backend == "xla" else (small_tile,)
-    for b in bad:
+    # Truncated lists give an incomplete image (flagged); both backends truncate at either
+    # bound (the native CSR lists hold `capacity` entries, like the XLA pair buffer).
+    for b in (small_cap, small_tile):
         assert float(jnp.abs(b.color - ref.color).max()) > 1e-2
     fixed = splat.render_retry(*args, H, W, BG, capacity=64, tile_capacity=tcap, **kw)
     assert not bool(fixed.overflow)
