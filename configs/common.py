@@ -64,7 +64,8 @@ def base_config():
       dict(weight_T=1.0, weight_R=1.0, weight_FL=0.5, stage_decay=0.6, min_valid_pixels=100))
   c.loss.depth = ml_collections.ConfigDict(
       dict(gamma=1.0, alpha=0.2, quantile=0.98, min_elements=1000, grad_scales=4))
-  c.loss.joint = ml_collections.ConfigDict(dict(huber_delta_theta=1.0, huber_delta_d=1.0))
+  c.loss.joint = ml_collections.ConfigDict(dict(huber_delta_theta=1.0, huber_delta_d=1.0,
+                                                type_balance=False))   # True: class-balanced CE
   c.loss.smooth = ml_collections.ConfigDict(dict(channels=None))
   c.loss.rgb = ml_collections.ConfigDict(dict(
       lpips_weight=0.1,

@@ -280,3 +280,35 @@ def test_bad_input_raises():
   cfg.weights.posee = 1.0
   with pytest.raises(ValueError, match="posee"):
     compute_losses(perfect_preds(b), b, cfg)
+
+
+def test_type_balance_weights_classes_equally():
+  b = make_example()
+  p = perfect_preds(b)
+  # Uniform logits: CE = log 3 on every pixel, balanced or not.
+  p["joint_map"] = p["joint_map"].at[..., 0:3].set(0.0)
+  for bal in (False, True):
+    cfg = loss_cfg().joint
+    cfg.type_balance = bal
+    np.testing.assert_allclose(joint_loss(p, b, cfg)["joint_type"], np.log(3.0), rtol=1e-5)
+  # Perfect on static pixels, uniform elsewhere: the plain mean is diluted by the static pixels,
+  # the balanced one is the mean over the classes present.
+  jm = b["joint_map"]
+  static = (jm[..., 0] > 0.5)[..., None]
+  p["joint_map"] = p["joint_map"].at[..., 0:3].set(jnp.where(static, jnp.where(
+      jm[..., 0:3] > 0.5, 30.0, -30.0), 0.0))
+  fg, oh = np.asarray(b["mask"]), np.asarray(jm[..., 0:3]) > 0.5
+  n = [(fg & oh[..., c]).sum() for c in range(3)]
+  cfg = loss_cfg().joint
+  plain = float(joint_loss(p, b, cfg)["joint_type"])
+  np.testing.assert_allclose(plain, np.log(3.0) * (n[1] + n[2]) / sum(n), rtol=1e-4)
+  cfg.type_balance = True
+  bal = float(joint_loss(p, b, cfg)["joint_type"])
+  present = [c for c in range(3) if n[c] > 0]
+  np.testing.assert_allclose(bal, np.log(3.0) * len([c for c in present if c > 0]) / len(present),
+                             rtol=1e-4)
+  # Jit/grad-safe and finite with an empty mask.
+  b0 = dict(b, mask=jnp.zeros_like(b["mask"]))
+  g = jax.grad(lambda jmp: joint_loss(dict(p, joint_map=jmp), b0, cfg)["joint_type"])(
+      p["joint_map"])
+  assert np.all(np.isfinite(np.asarray(g)))

@@ -2,6 +2,12 @@
 
   L_joint = CE(type) + |a − a*|_1 + d_perp(p, p*; a*) + H(θ, θ*) + H(d, d*)
 
+`type_balance=True` (default False = the paper) replaces the CE's plain mean over foreground
+pixels by the mean over the classes present in the example of each class's mean CE. Static pixels
+are ~3/4 of the foreground, and a small model trained from scratch settles on predicting
+"static" everywhere (then inference finds no part); balancing removes that optimum without a
+tuned class weight.
+
 Each term is a masked mean over its own pixel set (static shapes, 0 when the set is empty):
   - CE on the type logits (channels 0–2) over all foreground pixels;
   - L1 on the axis (3–5, summed over xyz) over moving pixels (revolute or prismatic). Static
@@ -27,7 +33,7 @@ def joint_loss(preds, batch, cfg):
     preds: `joint_map` [S, V, H, W, 11] (0–2 logits, 3–5 unit axis, 6–8 pivot, 9 θ rad, 10 d),
       canonical normalized frame.
     batch: `joint_map` [S, V, H, W, 11] (GT, type one-hot), `mask` [S, V, H, W] bool.
-    cfg: `huber_delta_theta`, `huber_delta_d`.
+    cfg: `huber_delta_theta`, `huber_delta_d`, optional `type_balance` (bool, default False).
 
   Returns:
     dict: joint_type, joint_axis, joint_pivot, joint_theta, joint_d, joint (their sum).
@@ -43,8 +49,15 @@ def joint_loss(preds, batch, cfg):
   ce = -jnp.sum(onehot * jax.nn.log_softmax(pred[..., 0:3], axis=-1), axis=-1)
   axis_l1 = jnp.sum(jnp.abs(pred[..., 3:6] - gt[..., 3:6]), axis=-1)
   dperp = perpendicular_distance(pred[..., 6:9], gt[..., 6:9], gt[..., 3:6])
+  if cfg.get("type_balance", False):
+    cls = [fg & (onehot[..., c] > 0.5) for c in range(3)]
+    present = jnp.stack([jnp.any(m) for m in cls]).astype(jnp.float32)
+    per_cls = jnp.stack([masked_mean(ce, m) for m in cls])
+    joint_type = jnp.sum(per_cls * present) / jnp.maximum(jnp.sum(present), 1.0)
+  else:
+    joint_type = masked_mean(ce, fg)
   out = dict(
-      joint_type=masked_mean(ce, fg),
+      joint_type=joint_type,
       joint_axis=masked_mean(axis_l1, rev | pri),
       joint_pivot=masked_mean(dperp, rev),
       joint_theta=masked_mean(huber(pred[..., 9] - gt[..., 9], cfg.huber_delta_theta), rev),
