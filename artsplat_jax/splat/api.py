@@ -134,11 +134,11 @@ def _lanes_to_image(x: jnp.ndarray, grid: TileGrid, num_cameras: int) -> jnp.nda
 
 
 def _finish(acc_img, trans_img, background, dtype):
-    """acc [4, C, H, W] (rgb, depth), trans [C, H, W] -> colour, alpha, depth, expected depth."""
+    """acc [..., H, W, 4] (rgb, depth), trans [..., H, W] -> colour, alpha, depth, expected depth."""
     bg = jnp.ones((3,), dtype) if background is None else jnp.asarray(background, dtype)
-    color = jnp.moveaxis(acc_img[:3], 0, -1) + trans_img[..., None] * bg
+    color = acc_img[..., :3] + trans_img[..., None] * bg
     alpha = 1.0 - trans_img
-    depth = acc_img[3]
+    depth = acc_img[..., 3]
     return color, alpha, depth, depth / jnp.maximum(alpha, 1e-10)
 
 
@@ -197,11 +197,7 @@ def render_views(means, quats, scales, opacities, sh, viewmats, Ks, height: int,
             means, quats, scales, opacities, sh, viewmats, Ks, grid, capacity=capacity,
             tile_capacity=tile_capacity, max_alpha=max_alpha, near=near, far=far,
             eps2d=eps2d, antialiased=antialiased, degree=degree)
-        bg = jnp.ones((3,), dtype) if background is None else jnp.asarray(background, dtype)
-        color = acc[..., :3] + trans[..., None] * bg
-        alpha = 1.0 - trans
-        depth = acc[..., 3]
-        exp_depth = depth / jnp.maximum(alpha, 1e-10)
+        color, alpha, depth, exp_depth = _finish(acc, trans, background, dtype)
         counts = counts.reshape(c, grid.num_tiles)
         n_pairs = jnp.sum(counts, axis=1)
         overflow = (jnp.sum(n_pairs) > capacity) | (jnp.max(counts, initial=0) > tile_capacity)
@@ -228,7 +224,8 @@ def render_views(means, quats, scales, opacities, sh, viewmats, Ks, height: int,
 
     acc_img = _lanes_to_image(acc, grid, c)                                # [4, C, H, W]
     trans_img = _lanes_to_image(trans, grid, c)                            # [C, H, W]
-    color, alpha, depth, exp_depth = _finish(acc_img, trans_img, background, dtype)
+    color, alpha, depth, exp_depth = _finish(jnp.moveaxis(acc_img, 0, -1), trans_img,
+                                             background, dtype)
     counts = binning.counts.reshape(c, grid.num_tiles)
     return RenderResult(
         color=color, alpha=alpha, depth=depth, expected_depth=exp_depth,

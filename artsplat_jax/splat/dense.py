@@ -96,7 +96,8 @@ def render_dense(means, quats, scales, opacities, sh, viewmat, K, height: int, w
                                   float(max_alpha))
     acc_img = acc.reshape(acc.shape[0], height, width)
     trans_img = trans.reshape(height, width)
-    color, alpha, depth, exp_depth = _finish(acc_img, trans_img, background, dtype)
+    color, alpha, depth, exp_depth = _finish(jnp.moveaxis(acc_img, 0, -1), trans_img,
+                                             background, dtype)
     zero = jnp.zeros((), jnp.int32)
     return RenderResult(color=color, alpha=alpha, depth=depth, expected_depth=exp_depth,
                         overflow=jnp.zeros((), bool), n_pairs=zero, max_tile_count=zero)
