@@ -1,0 +1,17 @@
+"""Ablation (paper Table 4, "w/o state token conditioning"): no state tokens, hence no CSA and
+no FiLM; both joint-head branches decode the same fused features.
+
+  python train.py --config=configs/ablation_no_state_token.py --workdir=runs/abl_no_state
+  python train.py --config=configs/ablation_no_state_token.py:stage2 --workdir=runs/abl_no_state2 \
+      --config.train.init_from=runs/abl_no_state
+
+The cheap probe of all four ablations: `python benchmarks/ablations.py` (benchmarks/RESULTS.md).
+"""
+
+from configs import tiny_stage1, tiny_stage2
+
+
+def get_config(arg=None):
+  c = tiny_stage2.get_config() if arg == "stage2" else tiny_stage1.get_config()
+  c.model.overrides = dict(use_state_tokens=False, use_csa=False)
+  return c
