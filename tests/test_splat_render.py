@@ -7,7 +7,8 @@ import pytest
 
 from artsplat_jax import splat
 from artsplat_jax.splat.scenes import frustum_scene, orbit_viewmat
-from artsplat_jax.splat.tiles import tile_grid, tile_counts, tile_rects
+from artsplat_jax.splat.composite import CompositeConfig, composite
+from artsplat_jax.splat.tiles import bin_instances, tile_grid, tile_counts, tile_rects
 from artsplat_jax.splat.projection import project_gaussians
 
 H, W = 40, 56          # not multiples of 16: edge tiles are cropped
@@ -276,6 +277,18 @@ def test_bad_inputs_raise_value_errors():
         splat.render(*args, H, W, max_alpha=1.0)
     with pytest.raises(ValueError, match="background"):
         splat.render(*args, H, W, jnp.ones(4))
+
+
+def test_building_blocks_are_xla_only_and_point_to_the_native_pipeline():
+    grid = tile_grid(W, H)
+    rects, depths = jnp.zeros((1, 2, 4), jnp.int32), jnp.ones((1, 2))
+    with pytest.raises(ValueError, match=r"bin_instances: backend='native'.*render_views"):
+        bin_instances(rects, depths, grid, 64, 16, backend="native")
+    cfg = CompositeConfig(max_alpha=0.999, chunk=32, tiles_per_group=64, backend="native")
+    nt = grid.num_tiles
+    with pytest.raises(ValueError, match=r"composite: backend='native'.*render_views"):
+        composite(jnp.zeros((10, 3)), jnp.full((4, nt), 2, jnp.int32), jnp.zeros(nt, jnp.int32),
+                  jnp.zeros(nt), jnp.zeros(nt), cfg)
 
 
 @pytest.mark.slow

@@ -9,8 +9,8 @@ Public API:
 Backends (`backend=`): "xla" (pure-XLA lockstep scan; any platform, vmap-parallel) and
 "native" (C++ kernels through the XLA FFI, CPU only, built on first use); "auto" picks native on
 CPU when it builds. Both give the same lists, pixels and gradients.
-Building blocks: projection.project_gaussians, sh.sh_basis / sh_to_color, tiles.bin_instances,
-composite.composite.
+Building blocks (the XLA kernels; the native ones are internal to splat/cpu.py):
+projection.project_gaussians, sh.sh_basis / sh_to_color, tiles.bin_instances, composite.composite.
 """
 
 from artsplat_jax.splat.dense import render_dense

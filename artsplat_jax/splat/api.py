@@ -209,7 +209,7 @@ def render_views(means, quats, scales, opacities, sh, viewmats, Ks, height: int,
                                 width, near=near, far=far, eps2d=eps2d,
                                 antialiased=antialiased, sh_degree=sh_degree)
     rects = tile_rects(proj.means2d, proj.radii, grid)                    # [C, N, 4]
-    binning = bin_instances(rects, proj.depths, grid, capacity, tile_capacity, backend)
+    binning = bin_instances(rects, proj.depths, grid, capacity, tile_capacity)
 
     # Instance rows (camera-major) plus one zero sentinel column for padding slots.
     rows = jnp.concatenate([
@@ -219,7 +219,7 @@ def render_views(means, quats, scales, opacities, sh, viewmats, Ks, height: int,
     feats = jnp.concatenate([rows, jnp.zeros((1, rows.shape[1]), dtype)], 0).T  # [10, CN+1]
     ox, oy = _tile_origins(grid, c, dtype)
     cfg = CompositeConfig(max_alpha=float(max_alpha), chunk=int(chunk),
-                          tiles_per_group=int(tiles_per_group), backend=backend)
+                          tiles_per_group=int(tiles_per_group))
     acc, trans = composite(feats, binning.table, binning.counts, ox, oy, cfg)
 
     acc_img = _lanes_to_image(acc, grid, c)                                # [4, C, H, W]

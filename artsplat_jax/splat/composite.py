@@ -28,11 +28,9 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from artsplat_jax.splat import native
 from artsplat_jax.splat.projection import ALPHA_THRESHOLD
-from artsplat_jax.splat.tiles import TILE
+from artsplat_jax.splat.tiles import TILE, check_xla_backend
 
 TRANSMITTANCE_THRESHOLD = 1e-4
 PIXELS = TILE * TILE
@@ -42,9 +40,9 @@ NUM_GEOM = 6  # mx, my, a, b, c, o
 class CompositeConfig(NamedTuple):
     """Static compositor settings (hashable; used as a nondiff argument)."""
     max_alpha: float
-    chunk: int            # slots per gated chunk (XLA backend)
-    tiles_per_group: int  # tiles composited in lockstep under one gate (XLA backend)
-    backend: str = "xla"  # "xla" (any platform) or "native" (CPU FFI kernel, same results)
+    chunk: int            # slots per gated chunk
+    tiles_per_group: int  # tiles composited in lockstep under one gate
+    backend: str = "xla"  # "xla" only (see tiles.check_xla_backend); kept for a clear error
 
 
 def _lane_offsets(dtype):
@@ -206,37 +204,9 @@ def _backward_impl(feats, table, counts, ox, oy, t_final, last, g_acc, g_trans,
     return grads
 
 
-def _native_forward(feats, table, counts, ox, oy, cfg):
-    nf = feats.shape[0] - NUM_GEOM
-    nt = table.shape[1]
-    dt = feats.dtype
-    target = native.TARGETS[("fwd", jnp.dtype(dt).name)]
-    out_types = (jax.ShapeDtypeStruct((nf, nt, PIXELS), dt),
-                 jax.ShapeDtypeStruct((nt, PIXELS), dt),
-                 jax.ShapeDtypeStruct((nt, PIXELS), jnp.int32))
-    return jax.ffi.ffi_call(target, out_types, vmap_method="sequential")(
-        feats, table, counts, ox, oy, max_alpha=np.dtype(dt).type(cfg.max_alpha))
-
-
-def _native_backward(feats, table, counts, ox, oy, t_final, last, g_acc, g_trans, cfg):
-    dt = feats.dtype
-    target = native.TARGETS[("bwd", jnp.dtype(dt).name)]
-    return jax.ffi.ffi_call(target, jax.ShapeDtypeStruct(feats.shape, dt),
-                            vmap_method="sequential")(
-        feats, table, counts, ox, oy, t_final, last, g_acc.astype(dt), g_trans.astype(dt),
-        max_alpha=np.dtype(dt).type(cfg.max_alpha))
-
-
 def _run_forward(feats, table, counts, ox, oy, cfg):
-    if cfg.backend == "native":
-        return _native_forward(feats, table, counts, ox, oy, cfg)
+    check_xla_backend("composite", cfg.backend)
     return _forward_impl(feats, table, counts, ox, oy, cfg)
-
-
-def _run_backward(feats, table, counts, ox, oy, t_final, last, g_acc, g_trans, cfg):
-    if cfg.backend == "native":
-        return _native_backward(feats, table, counts, ox, oy, t_final, last, g_acc, g_trans, cfg)
-    return _backward_impl(feats, table, counts, ox, oy, t_final, last, g_acc, g_trans, cfg)
 
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(5,))
@@ -264,7 +234,7 @@ def _composite_fwd(feats, table, counts, ox, oy, cfg):
 def _composite_bwd(cfg, res, cts):
     feats, table, counts, ox, oy, trans, last = res
     g_acc, g_trans = cts
-    d_feats = _run_backward(feats, table, counts, ox, oy, trans, last, g_acc, g_trans, cfg)
+    d_feats = _backward_impl(feats, table, counts, ox, oy, trans, last, g_acc, g_trans, cfg)
     return d_feats, None, None, None, None
 
 

@@ -21,7 +21,6 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 TILE = 16  # tile side in pixels (gsplat / INRIA BLOCK_X = BLOCK_Y)
 
@@ -96,21 +95,15 @@ class Binning(NamedTuple):
     overflow: jnp.ndarray     # [] bool: n_pairs > capacity or max(counts) > tile_capacity
 
 
-def _bin_native(rects, depths, grid, capacity, tile_capacity):
-    """Native CPU binning (counting sort, no pair buffer); same table and flags as below."""
-    from artsplat_jax.splat import native  # local import: native imports nothing from here
-    c, n = rects.shape[:2]
-    nt = c * grid.num_tiles
-    depths = jax.lax.stop_gradient(depths).reshape(c * n)
-    target = native.TARGETS[("bin", jnp.dtype(depths.dtype).name)]
-    table, counts = jax.ffi.ffi_call(
-        target, (jax.ShapeDtypeStruct((tile_capacity, nt), jnp.int32),
-                 jax.ShapeDtypeStruct((nt,), jnp.int32)), vmap_method="sequential")(
-        rects.reshape(c * n, 4).astype(jnp.int32), depths, n_per_cam=np.int64(n),
-        grid_w=np.int64(grid.grid_w), tiles_per_cam=np.int64(grid.num_tiles))
-    n_pairs = jnp.sum(counts)
-    overflow = (n_pairs > capacity) | (jnp.max(counts) > tile_capacity)
-    return Binning(table=table, counts=counts, n_pairs=n_pairs, overflow=overflow)
+def check_xla_backend(fn: str, backend: str) -> None:
+    """The building blocks (`bin_instances`, `composite.composite`) are the XLA kernels only;
+    their `backend` argument is kept so that a caller asking for "native" is told where to go."""
+    if backend != "xla":
+        raise ValueError(
+            f"splat.{fn}: backend={backend!r} is not supported; this building block is the XLA "
+            f"kernel only (backend='xla'). The native CPU kernels run the whole pipeline "
+            f"(projection, binning, compositing; splat/cpu.py): use "
+            f"splat.render_views(..., backend='native') or splat.render(..., backend='native').")
 
 
 def bin_instances(rects: jnp.ndarray, depths: jnp.ndarray, grid: TileGrid, capacity: int,
@@ -120,12 +113,11 @@ def bin_instances(rects: jnp.ndarray, depths: jnp.ndarray, grid: TileGrid, capac
     Args:
       rects [C, N, 4] int32 from `tile_rects`; depths [C, N] camera z (sort key).
       capacity: static number of pair slots; tile_capacity: static per-tile list length.
-      backend: "xla" (prefix sum + one `lax.sort` of the pair buffer) or "native" (C++ counting
-      sort straight into the table; the pair buffer is never materialised, but `overflow`
-      keeps the same meaning so that bucket choices carry over between backends).
+      backend: "xla" only (prefix sum + one `lax.sort` of the pair buffer). The native CPU
+      binning (CSR lists, same truncation and `overflow`) is part of
+      `render_views(..., backend="native")`.
     """
-    if backend == "native":
-        return _bin_native(rects, depths, grid, capacity, tile_capacity)
+    check_xla_backend("bin_instances", backend)
     c, n = rects.shape[:2]
     nt = grid.num_tiles
     sentinel = c * n

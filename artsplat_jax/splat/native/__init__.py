@@ -1,5 +1,6 @@
-"""Native CPU kernels: builds `composite_cpu.cc`, `project_cpu.cc` and `raster_cpu.cc` into one
-library with the system C++ compiler (once), loads it and registers its XLA FFI handlers.
+"""Native CPU kernels of `render_views(backend="native")` (driven by splat/cpu.py): builds
+`project_cpu.cc` and `raster_cpu.cc` into one library with the system C++ compiler (once),
+loads it and registers its XLA FFI handlers.
 
 The library is cached per (source hash, jaxlib version, CPU flags) under
 $ARTSPLAT_CACHE_DIR (default ~/.cache/artsplat_jax). If no compiler is available or the build
@@ -22,16 +23,9 @@ from pathlib import Path
 
 import jax
 
-_SRCS = tuple(Path(__file__).with_name(f) for f in
-              ("composite_cpu.cc", "project_cpu.cc", "raster_cpu.cc"))
+_SRCS = tuple(Path(__file__).with_name(f) for f in ("project_cpu.cc", "raster_cpu.cc"))
 TARGETS = {
-    ("fwd", "float32"): "ArtsplatCompositeFwdF32",
-    ("fwd", "float64"): "ArtsplatCompositeFwdF64",
-    ("bwd", "float32"): "ArtsplatCompositeBwdF32",
-    ("bwd", "float64"): "ArtsplatCompositeBwdF64",
-    ("bin", "float32"): "ArtsplatBinF32",
-    ("bin", "float64"): "ArtsplatBinF64",
-    # render() pipeline: projection + SH, CSR binning, image-layout compositor.
+    # Projection + SH, CSR binning, image-layout compositor.
     ("project_fwd", "float32"): "ArtsplatProjectFwdF32",
     ("project_fwd", "float64"): "ArtsplatProjectFwdF64",
     ("project_bwd", "float32"): "ArtsplatProjectBwdF32",
