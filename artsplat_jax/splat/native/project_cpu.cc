@@ -324,14 +324,45 @@ void Emit(const Fwd<T>& f, const Settings& st, T* rec, int32_t* rect) {
   rect[3] = clip(std::ceil((f.m2[1] + ry) / ts), st.grid_h);
 }
 
-Settings MakeSettings(int64_t width, int64_t height, int64_t grid_w, int64_t grid_h,
-                      int64_t degree, int64_t ncoef, double near_, double far_, double eps2d,
-                      int64_t antialiased) {
+// What both handlers read first (LoadScene): sizes, settings, the Gaussians' inputs and the
+// cameras.
+template <typename T>
+struct Scene {
+  int64_t n, ncam;
   Settings st;
-  st.width = width; st.height = height; st.grid_w = grid_w; st.grid_h = grid_h;
-  st.degree = degree; st.ncoef = ncoef; st.near_ = near_; st.far_ = far_; st.eps2d = eps2d;
-  st.antialiased = antialiased != 0;
-  return st;
+  const T *mu, *q, *s, *o, *sh;
+  std::vector<Camera<T>> cams;
+
+  // Forward1 of (camera c, Gaussian g).
+  void Forward(int64_t c, int64_t g, Fwd<T>& f, bool with_sh = true) const {
+    Forward1<T>(mu + 3 * g, q + 4 * g, s + 3 * g, o[g], sh + g * st.ncoef * 3, cams[c], st, f,
+                with_sh);
+  }
+};
+
+template <typename T, ffi::DataType DT>
+ffi::Error LoadScene(const ffi::Buffer<DT>& means, const ffi::Buffer<DT>& quats,
+                     const ffi::Buffer<DT>& scales, const ffi::Buffer<DT>& opac,
+                     const ffi::Buffer<DT>& sh, const ffi::Buffer<DT>& viewmats,
+                     const ffi::Buffer<DT>& ks, int64_t width, int64_t height, int64_t grid_w,
+                     int64_t grid_h, int64_t degree, double near_, double far_, double eps2d,
+                     int64_t antialiased, Scene<T>& sc) {
+  sc.n = means.dimensions()[0];
+  sc.ncam = viewmats.dimensions()[0];
+  const int64_t ncoef = sh.dimensions()[1];
+  if (degree < 0 || (degree + 1) * (degree + 1) > ncoef || degree > 4)
+    return ffi::Error::InvalidArgument("bad sh degree");
+  sc.st = Settings{width, height, grid_w, grid_h, degree, ncoef, near_, far_, eps2d,
+                   antialiased != 0};
+  sc.mu = means.typed_data();
+  sc.q = quats.typed_data();
+  sc.s = scales.typed_data();
+  sc.o = opac.typed_data();
+  sc.sh = sh.typed_data();
+  for (int64_t c = 0; c < sc.ncam; ++c)
+    sc.cams.push_back(LoadCamera<T>(viewmats.typed_data() + 16 * c, ks.typed_data() + 9 * c,
+                                    width, height));
+  return ffi::Error::Success();
 }
 
 template <typename T, ffi::DataType DT>
@@ -341,32 +372,22 @@ ffi::Error ProjectFwd(ffi::Buffer<DT> means, ffi::Buffer<DT> quats, ffi::Buffer<
                       ffi::ResultBuffer<ffi::S32> rect_out, int64_t width, int64_t height,
                       int64_t grid_w, int64_t grid_h, int64_t degree, double near_,
                       double far_, double eps2d, int64_t antialiased) {
-  const int64_t n = means.dimensions()[0];
-  const int64_t ncam = viewmats.dimensions()[0];
-  const int64_t ncoef = sh.dimensions()[1];
-  if (degree < 0 || (degree + 1) * (degree + 1) > ncoef || degree > 4)
-    return ffi::Error::InvalidArgument("bad sh degree");
-  const Settings st = MakeSettings(width, height, grid_w, grid_h, degree, ncoef, near_, far_,
-                                   eps2d, antialiased);
-  const T* mu = means.typed_data();
-  const T* q = quats.typed_data();
-  const T* s = scales.typed_data();
-  const T* o = opac.typed_data();
-  const T* shd = sh.typed_data();
-  std::vector<Camera<T>> cams;
-  for (int64_t c = 0; c < ncam; ++c)
-    cams.push_back(LoadCamera<T>(viewmats.typed_data() + 16 * c, ks.typed_data() + 9 * c,
-                                 width, height));
+  Scene<T> sc;
+  const ffi::Error err = LoadScene<T, DT>(means, quats, scales, opac, sh, viewmats, ks, width,
+                                          height, grid_w, grid_h, degree, near_, far_, eps2d,
+                                          antialiased, sc);
+  if (err.failure()) return err;
+  const int64_t n = sc.n;
   T* rec = rec_out->typed_data();
   int32_t* rect = rect_out->typed_data();
   const int64_t nb = (n + kBlock - 1) / kBlock;
   ParallelBlocks(nb, [&](int64_t b) {
     const int64_t lo = b * kBlock, hi = std::min(n, lo + kBlock);
     Fwd<T> f;
-    for (int64_t c = 0; c < ncam; ++c)
+    for (int64_t c = 0; c < sc.ncam; ++c)
       for (int64_t g = lo; g < hi; ++g) {
-        Forward1<T>(mu + 3 * g, q + 4 * g, s + 3 * g, o[g], shd + g * ncoef * 3, cams[c], st, f);
-        Emit<T>(f, st, rec + (c * n + g) * kRec, rect + (c * n + g) * 4);
+        sc.Forward(c, g, f);
+        Emit<T>(f, sc.st, rec + (c * n + g) * kRec, rect + (c * n + g) * 4);
       }
   });
   return ffi::Error::Success();
@@ -572,24 +593,14 @@ ffi::Error ProjectBwd(ffi::Buffer<DT> means, ffi::Buffer<DT> quats, ffi::Buffer<
                       int64_t width, int64_t height, int64_t grid_w, int64_t grid_h,
                       int64_t degree, double near_, double far_, double eps2d,
                       int64_t antialiased) {
-  const int64_t n = means.dimensions()[0];
-  const int64_t ncam = viewmats.dimensions()[0];
-  const int64_t ncoef = sh.dimensions()[1];
-  if (degree < 0 || (degree + 1) * (degree + 1) > ncoef || degree > 4)
-    return ffi::Error::InvalidArgument("bad sh degree");
-  const Settings st = MakeSettings(width, height, grid_w, grid_h, degree, ncoef, near_, far_,
-                                   eps2d, antialiased);
-  const T* mu = means.typed_data();
-  const T* q = quats.typed_data();
-  const T* s = scales.typed_data();
-  const T* o = opac.typed_data();
-  const T* shd = sh.typed_data();
+  Scene<T> sc;
+  const ffi::Error err = LoadScene<T, DT>(means, quats, scales, opac, sh, viewmats, ks, width,
+                                          height, grid_w, grid_h, degree, near_, far_, eps2d,
+                                          antialiased, sc);
+  if (err.failure()) return err;
+  const int64_t n = sc.n, ncam = sc.ncam, ncoef = sc.st.ncoef;
   const T* dr = d_rec.typed_data();
   const T* rc = recs.typed_data();
-  std::vector<Camera<T>> cams;
-  for (int64_t c = 0; c < ncam; ++c)
-    cams.push_back(LoadCamera<T>(viewmats.typed_data() + 16 * c, ks.typed_data() + 9 * c,
-                                 width, height));
   T* dmu = d_means->typed_data();
   T* dq = d_quats->typed_data();
   T* ds = d_scales->typed_data();
@@ -613,16 +624,15 @@ ffi::Error ProjectBwd(ffi::Buffer<DT> means, ffi::Buffer<DT> quats, ffi::Buffer<
         bool any = false;
         for (int i = 0; i < 10; ++i) any |= drg[i] != T(0);
         if (!any) continue;
-        Forward1<T>(mu + 3 * g, q + 4 * g, s + 3 * g, o[g], shd + g * ncoef * 3, cams[c], st, f,
-                    /*with_sh=*/false);
+        sc.Forward(c, g, f, /*with_sh=*/false);
         // From the forward's record: culled instances have opacity 0 (valid ones >= 1/255);
         // colour > 0 <=> the SH sum + 0.5 was above the clamp.
         const T* rcg = rc + (c * n + g) * kRec;
         const bool valid = rcg[5] != T(0);
         for (int ch = 0; ch < 3; ++ch) f.rgb_raw[ch] = rcg[6 + ch];
-        Backward1<T>(mu + 3 * g, q + 4 * g, s + 3 * g, o[g], shd + g * ncoef * 3, cams[c], st,
-                     f, valid, drg, dmu + 3 * g, dq + 4 * g, ds + 3 * g, dop + g,
-                     dsh + g * ncoef * 3, pc, pc + 9, pc + 12);
+        Backward1<T>(sc.mu + 3 * g, sc.q + 4 * g, sc.s + 3 * g, sc.o[g], sc.sh + g * ncoef * 3,
+                     sc.cams[c], sc.st, f, valid, drg, dmu + 3 * g, dq + 4 * g, ds + 3 * g,
+                     dop + g, dsh + g * ncoef * 3, pc, pc + 9, pc + 12);
       }
     }
   });
