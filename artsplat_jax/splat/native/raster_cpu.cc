@@ -399,11 +399,40 @@ ffi::Error BinCsr(ffi::Buffer<ffi::S32> rects, ffi::Buffer<DT> recs,
 }
 
 // ------------------------------------------------------------------------------------------
-// Forward.
+// Tile layout of the [C, H, W] maps (both compositor handlers): ceil(W / 16) x ceil(H / 16)
+// tiles per camera, tile t = cam * tiles_per_cam + ty * grid_w + tx.
+struct TileLayout {
+  int64_t ncam, height, width, grid_w, tiles_per_cam, num_tiles;
 
-struct Geometry {
-  int64_t height, width, grid_w, grid_h, tiles_per_cam;
+  // Camera and top-left pixel of tile t.
+  void Origin(int64_t t, int64_t& cam, int64_t& x0, int64_t& y0) const {
+    cam = t / tiles_per_cam;
+    const int64_t tt = t % tiles_per_cam;
+    x0 = (tt % grid_w) * kTile;
+    y0 = (tt / grid_w) * kTile;
+  }
+  // Threads to run the tiles on.
+  int Threads() const {
+    return static_cast<int>(std::min<int64_t>(HwThreads(), std::max<int64_t>(num_tiles, 1)));
+  }
 };
+
+// Layout of maps with dimensions `dims` = [C, H, W], checked against the CSR offsets.
+inline ffi::Error MakeTileLayout(ffi::Span<const int64_t> dims,
+                                 const ffi::Buffer<ffi::S32>& offsets, TileLayout& lay) {
+  lay.ncam = dims[0];
+  lay.height = dims[1];
+  lay.width = dims[2];
+  lay.grid_w = (lay.width + kTile - 1) / kTile;
+  lay.tiles_per_cam = lay.grid_w * ((lay.height + kTile - 1) / kTile);
+  lay.num_tiles = lay.ncam * lay.tiles_per_cam;
+  if (offsets.dimensions()[0] != lay.num_tiles + 1)
+    return ffi::Error::InvalidArgument("offsets must have C * tiles + 1 entries");
+  return ffi::Error::Success();
+}
+
+// ------------------------------------------------------------------------------------------
+// Forward.
 
 template <typename T>
 void ForwardTile(const T* rec, const int32_t* list, int64_t beg, int64_t end, int64_t ninst,
@@ -454,13 +483,11 @@ ffi::Error RasterFwd(ffi::Buffer<DT> recs, ffi::Buffer<ffi::S32> lists,
                      ffi::Buffer<ffi::S32> offsets, ffi::ResultBuffer<DT> acc_out,
                      ffi::ResultBuffer<DT> trans_out, ffi::ResultBuffer<ffi::S32> last_out,
                      T max_alpha) {
+  TileLayout lay;
+  const ffi::Error err = MakeTileLayout(trans_out->dimensions(), offsets, lay);
+  if (err.failure()) return err;
   const int64_t ninst = recs.dimensions()[0];
-  const auto od = trans_out->dimensions();
-  const int64_t ncam = od[0], height = od[1], width = od[2];
-  const int64_t gw = (width + kTile - 1) / kTile, gh = (height + kTile - 1) / kTile;
-  const int64_t tpc = gw * gh, nt = ncam * tpc;
-  if (offsets.dimensions()[0] != nt + 1)
-    return ffi::Error::InvalidArgument("offsets must have C * tiles + 1 entries");
+  const int64_t height = lay.height, width = lay.width, nt = lay.num_tiles;
   const T* rec = recs.typed_data();
   const int32_t* list = lists.typed_data();
   const int32_t* off = offsets.typed_data();
@@ -468,14 +495,13 @@ ffi::Error RasterFwd(ffi::Buffer<DT> recs, ffi::Buffer<ffi::S32> lists,
   T* trans = trans_out->typed_data();
   int32_t* last = last_out->typed_data();
   std::atomic<int64_t> next{0};
-  const int threads = static_cast<int>(std::min<int64_t>(HwThreads(), std::max<int64_t>(nt, 1)));
-  RunThreads(threads, [&](int) {
+  RunThreads(lay.Threads(), [&](int) {
     alignas(64) T tr[kPix];
     alignas(64) T ac[kNF][kPix];
     alignas(64) int32_t ls[kPix];
     for (int64_t t = next.fetch_add(1); t < nt; t = next.fetch_add(1)) {
-      const int64_t cam = t / tpc, tt = t % tpc;
-      const int64_t x0 = (tt % gw) * kTile, y0 = (tt / gw) * kTile;
+      int64_t cam, x0, y0;
+      lay.Origin(t, cam, x0, y0);
       const int64_t ny = std::min<int64_t>(kTile, height - y0);
       const int64_t nx = std::min<int64_t>(kTile, width - x0);
       ForwardTile<T>(rec, list, off[t], off[t + 1], ninst, T(x0), T(y0), static_cast<int>(nx),
@@ -560,13 +586,11 @@ ffi::Error RasterBwd(ffi::Buffer<DT> recs, ffi::Buffer<ffi::S32> lists,
                      ffi::Buffer<ffi::S32> offsets, ffi::Buffer<DT> trans_in,
                      ffi::Buffer<ffi::S32> last_in, ffi::Buffer<DT> g_acc,
                      ffi::Buffer<DT> g_trans, ffi::ResultBuffer<DT> d_rec, T max_alpha) {
+  TileLayout lay;
+  const ffi::Error err = MakeTileLayout(trans_in.dimensions(), offsets, lay);
+  if (err.failure()) return err;
   const int64_t ninst = recs.dimensions()[0];
-  const auto od = trans_in.dimensions();
-  const int64_t ncam = od[0], height = od[1], width = od[2];
-  const int64_t gw = (width + kTile - 1) / kTile, gh = (height + kTile - 1) / kTile;
-  const int64_t tpc = gw * gh, nt = ncam * tpc;
-  if (offsets.dimensions()[0] != nt + 1)
-    return ffi::Error::InvalidArgument("offsets must have C * tiles + 1 entries");
+  const int64_t height = lay.height, width = lay.width, nt = lay.num_tiles;
   const T* rec = recs.typed_data();
   const int32_t* list = lists.typed_data();
   const int32_t* off = offsets.typed_data();
@@ -578,7 +602,7 @@ ffi::Error RasterBwd(ffi::Buffer<DT> recs, ffi::Buffer<ffi::S32> lists,
   const int64_t total = ninst * kRec;
 
   // Contiguous tile ranges of about equal work (list lengths + a constant per tile).
-  const int threads = static_cast<int>(std::min<int64_t>(HwThreads(), std::max<int64_t>(nt, 1)));
+  const int threads = lay.Threads();
   std::vector<int64_t> bounds(threads + 1, nt);
   bounds[0] = 0;
   {
@@ -606,8 +630,8 @@ ffi::Error RasterBwd(ffi::Buffer<DT> recs, ffi::Buffer<ffi::S32> lists,
     alignas(64) T gtr[kPix];
     for (int64_t t = bounds[tid]; t < bounds[tid + 1]; ++t) {
       if (off[t + 1] <= off[t]) continue;
-      const int64_t cam = t / tpc, tt = t % tpc;
-      const int64_t x0 = (tt % gw) * kTile, y0 = (tt / gw) * kTile;
+      int64_t cam, x0, y0;
+      lay.Origin(t, cam, x0, y0);
       // Pixels outside the image (edge tiles): no cotangent and nothing to walk back.
       for (int py = 0; py < kTile; ++py)
         for (int px = 0; px < kTile; ++px) {
