@@ -10,10 +10,8 @@ z̃_s. Both stages, as the full model:
 The cheap probe of all four ablations: `python benchmarks/ablations.py` (benchmarks/RESULTS.md).
 """
 
-from configs import tiny_stage1, tiny_stage2
+from configs import tiny_stage2
 
 
 def get_config(arg=None):
-  c = tiny_stage2.get_config() if arg == "stage2" else tiny_stage1.get_config()
-  c.model.overrides = dict(use_csa=False)
-  return c
+  return tiny_stage2.stage_config(arg, use_csa=False)

@@ -17,3 +17,13 @@ def get_config(arg=None):
   c.optim.warmup_steps = 50
   c.train.init_from = "runs/tiny_stage1"
   return c
+
+
+def stage_config(arg=None, **model_overrides):
+  """Stage 1 (`arg` None or "stage1") or stage 2 (`arg` "stage2") of the tiny model with these
+  ModelConfig overrides: the shared body of the architecture ablations (configs/ablation_*.py)."""
+  if arg not in (None, "", "stage1", "stage2"):
+    raise ValueError(f"config argument must be 'stage1' or 'stage2', got {arg!r}")
+  c = get_config() if arg == "stage2" else tiny_stage1.get_config()
+  c.model.overrides = dict(model_overrides)
+  return c
