@@ -52,7 +52,7 @@ def axis_position(o_pred, a_pred, o_gt, a_gt) -> float:
 def _check_images(fn, a, b):
     a, b = jnp.asarray(a, jnp.float32), jnp.asarray(b, jnp.float32)
     if a.shape != b.shape or a.ndim not in (3, 4) or a.shape[-1] != 3:
-        raise ValueError(f"eval.metrics.{fn}: images must be equal-shape [..., H, W, 3], got "
+        raise ValueError(f"eval.metrics.{fn}: images must be equal-shape [H, W, 3] or [B, H, W, 3], got "
                          f"{a.shape} and {b.shape}")
     return (a[None], b[None]) if a.ndim == 3 else (a, b)
 

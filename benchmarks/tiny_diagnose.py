@@ -1,0 +1,116 @@
+"""Where the shipped tiny model's novel-view error comes from (issue 8's "what limits it").
+
+  JAX_PLATFORMS=cpu python benchmarks/tiny_diagnose.py --data /work/data_cache/proc112_aa \
+      --limit 10 --out benchmarks/tiny_eval/diagnose.json
+
+Per held-out eval object (2 states × 4 input views, 12 target views per state), with the
+bundled model (or `--checkpoint`):
+  * cameras: rotation error (deg) and camera-centre error (normalized units) of input views
+    1–7 against GT in the canonical frame (view 0 is the frame, exact by construction);
+  * depth: AbsRel over foreground pixels, raw and after one median scale per object;
+  * PSNR at the target views of each state from that state's own per-pixel Gaussians
+    (no articulation, no merge), with their means taken three ways:
+      model   unproject(predicted depth, predicted cameras)  — what the model gives;
+      gt_cam  unproject(predicted depth, GT cameras)         — the pose error removed;
+      gt_geo  GT points (GT depth, GT cameras)               — only the model's colours,
+              scales, rotations and opacities left;
+    plus `white`, the PSNR of an empty (all-white) render, the floor any render must beat.
+Comparing the columns says whether cameras, depth or appearance limit the renders.
+"""
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def _rot_err_deg(Ra, Rb):
+  c = (np.trace(Ra @ Rb.T) - 1.0) / 2.0
+  return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def _centres(E):
+  R, t = E[..., :3, :3], E[..., :3, 3]
+  return -np.einsum("...ji,...j->...i", R, t)
+
+
+def diagnose_object(model, ex):
+  from artsplat_jax.data.example import _centre_K_for_vggt_unproject
+  from artsplat_jax.eval.metrics import psnr
+  from artsplat_jax.geometry import unproject_depth
+  from artsplat_jax.infer import predict as P
+  from artsplat_jax.infer.rendering import render_gaussians
+
+  preds = P.predict(model, ex["images"])
+  S, V, H, W = ex["depth"].shape
+  pE, gE = np.asarray(preds.extrinsics), np.asarray(ex["extrinsics"])
+  rot = [_rot_err_deg(pE[s, v, :, :3], gE[s, v, :, :3]) for s in range(S) for v in range(V)][1:]
+  cen = np.linalg.norm(_centres(pE) - _centres(gE), axis=-1).reshape(-1)[1:]
+  pd, gd, fg = np.asarray(preds.depth), ex["depth"], ex["mask"]
+  ratio = np.median(gd[fg] / np.maximum(pd[fg], 1e-6))
+  absrel = float(np.mean(np.abs(pd[fg] - gd[fg]) / gd[fg]))
+  absrel_s = float(np.mean(np.abs(ratio * pd[fg] - gd[fg]) / gd[fg]))
+
+  g = preds.gaussians
+  gt_cam_pts = np.asarray(unproject_depth(
+      preds.depth.reshape(S * V, H, W), ex["extrinsics"].reshape(S * V, 3, 4),
+      _centre_K_for_vggt_unproject(ex["intrinsics"]).reshape(S * V, 3, 3))).reshape(S, V, H, W, 3)
+  means = dict(model=np.asarray(g.means), gt_cam=gt_cam_pts, gt_geo=ex["points"])
+  out = dict(name=ex["object_name"], rot_err_deg=float(np.mean(rot)),
+             centre_err=float(np.mean(cen)), depth_absrel=absrel, depth_absrel_scaled=absrel_s,
+             depth_scale=float(ratio))
+  tgt = ex["target_images"].reshape((-1, H, W, 3))
+  out["psnr_white"] = float(np.mean(psnr(np.ones_like(tgt), tgt)))
+  for key, m in means.items():
+    vals = []
+    for s in range(S):
+      gs = dict(means=m[s].reshape(-1, 3), quats=np.asarray(g.quats[s]).reshape(-1, 4),
+                scales=np.asarray(g.scales[s]).reshape(-1, 3),
+                opacities=np.asarray(g.opacities[s]).reshape(-1),
+                sh=np.asarray(g.sh[s]).reshape(V * H * W, -1, 3))
+      if key == "gt_geo":  # GT points exist on the foreground only
+        keep = ex["mask"][s].reshape(-1)
+        gs = {k: v[keep] for k, v in gs.items()}
+      r = render_gaussians(gs, ex["target_extrinsics"][s], ex["target_intrinsics"][s], H, W)
+      vals += psnr(r["color"], ex["target_images"][s]).tolist()
+    out[f"psnr_{key}"] = float(np.mean(vals))
+  return out
+
+
+def main(argv=None):
+  p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+  p.add_argument("--data", required=True, help="an eval store (built with the eval layout)")
+  p.add_argument("--split", default="test")
+  p.add_argument("--limit", type=int, default=10)
+  p.add_argument("--checkpoint", default=None, help="default: the bundled tiny model")
+  p.add_argument("--out", default="benchmarks/tiny_eval/diagnose.json")
+  args = p.parse_args(argv)
+  from artsplat_jax.data import pipeline, store
+  from artsplat_jax.infer import predict as P
+  model = P.load_model(args.checkpoint)
+  n = min(args.limit, len(store.read_manifest(args.data)["splits"][args.split]))
+  rows = []
+  for i in range(n):
+    ex = pipeline.load_eval_example(args.data, i, args.split)
+    t0 = time.perf_counter()
+    r = diagnose_object(model, ex)
+    rows.append(r)
+    print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()})
+          + f"  ({time.perf_counter() - t0:.1f} s)", flush=True)
+  keys = [k for k in rows[0] if k != "name"]
+  mean = {k: float(np.mean([r[k] for r in rows])) for k in keys}
+  print("mean over", n, "objects:", json.dumps({k: round(v, 3) for k, v in mean.items()}))
+  Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+  Path(args.out).write_text(json.dumps(dict(
+      data=args.data, split=args.split, checkpoint=args.checkpoint or "bundled", objects=rows,
+      mean=mean, date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())), indent=1))
+
+
+if __name__ == "__main__":
+  main()
