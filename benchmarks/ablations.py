@@ -41,7 +41,7 @@ VARIANTS = {
     "single_stage": "ablation_single_stage",
 }
 # Columns of the printed table: (metric key, header, format)
-COLUMNS = (("type_acc", "type acc", "{:.3f}"), ("axis_err_deg", "axis err °", "{:.1f}"),
+COLUMNS = (("pose", "pose loss", "{:.3f}"), ("type_acc", "type acc", "{:.3f}"), ("axis_err_deg", "axis err °", "{:.1f}"),
            ("pivot_err", "pivot err", "{:.3f}"), ("theta_err_deg", "θ err °", "{:.1f}"),
            ("depth_absrel", "depth AbsRel", "{:.3f}"), ("psnr", "PSNR (input views)", "{:.2f}"))
 

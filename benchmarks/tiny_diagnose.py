@@ -6,7 +6,8 @@
 Per held-out eval object (2 states × 4 input views, 12 target views per state), with the
 bundled model (or `--checkpoint`):
   * cameras: rotation error (deg) and camera-centre error (normalized units) of input views
-    1–7 against GT in the canonical frame (view 0 is the frame, exact by construction);
+    1–7 against GT in the canonical frame (view 0 is the frame, exact by construction), and the
+    rotation error of the trivial guess "every camera is camera 0" for scale;
   * depth: AbsRel over foreground pixels, raw and after one median scale per object;
   * PSNR at the target views of each state from that state's own per-pixel Gaussians
     (no articulation, no merge), with their means taken three ways:
@@ -51,6 +52,8 @@ def diagnose_object(model, ex):
   S, V, H, W = ex["depth"].shape
   pE, gE = np.asarray(preds.extrinsics), np.asarray(ex["extrinsics"])
   rot = [_rot_err_deg(pE[s, v, :, :3], gE[s, v, :, :3]) for s in range(S) for v in range(V)][1:]
+  # the same error for the trivial guess "every camera is camera 0" (identity rotation)
+  rot0 = [_rot_err_deg(np.eye(3), gE[s, v, :, :3]) for s in range(S) for v in range(V)][1:]
   cen = np.linalg.norm(_centres(pE) - _centres(gE), axis=-1).reshape(-1)[1:]
   pd, gd, fg = np.asarray(preds.depth), ex["depth"], ex["mask"]
   ratio = np.median(gd[fg] / np.maximum(pd[fg], 1e-6))
@@ -63,6 +66,7 @@ def diagnose_object(model, ex):
       _centre_K_for_vggt_unproject(ex["intrinsics"]).reshape(S * V, 3, 3))).reshape(S, V, H, W, 3)
   means = dict(model=np.asarray(g.means), gt_cam=gt_cam_pts, gt_geo=ex["points"])
   out = dict(name=ex["object_name"], rot_err_deg=float(np.mean(rot)),
+             rot_err_identity_deg=float(np.mean(rot0)),
              centre_err=float(np.mean(cen)), depth_absrel=absrel, depth_absrel_scaled=absrel_s,
              depth_scale=float(ratio))
   tgt = ex["target_images"].reshape((-1, H, W, 3))
