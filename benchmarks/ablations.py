@@ -124,7 +124,17 @@ def run_variant(variant, seed, args):
               date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()))
 
 
+def _mean_sd(xs, fmt):
+  """'m' for one run, 'm±sd' (sample standard deviation over seeds) for several."""
+  m = sum(xs) / len(xs)
+  if len(xs) < 2:
+    return fmt.format(m)
+  sd = (sum((x - m) ** 2 for x in xs) / (len(xs) - 1)) ** 0.5
+  return fmt.format(m) + "±" + fmt.format(sd)
+
+
 def table(results, variants):
+  """Markdown table: per variant, fit / held-out metrics (mean±sd over the seeds run)."""
   rows = ["| variant | " + " | ".join(f"{h} fit / held-out" for _, h, _ in COLUMNS) + " | runs |",
           "|---|" + "---|" * (len(COLUMNS) + 1)]
   for v in variants:
@@ -135,7 +145,7 @@ def table(results, variants):
     for key, _, fmt in COLUMNS:
       f = [r["fit"].get(key, float("nan")) for r in rs]
       h = [r["heldout"].get(key, float("nan")) for r in rs]
-      cells.append(fmt.format(sum(f) / len(f)) + " / " + fmt.format(sum(h) / len(h)))
+      cells.append(_mean_sd(f, fmt) + " / " + _mean_sd(h, fmt))
     rows.append(f"| {v} | " + " | ".join(cells) + f" | {len(rs)} |")
   return "\n".join(rows)
 

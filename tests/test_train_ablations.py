@@ -69,3 +69,6 @@ def test_table_reports_fit_and_heldout():
            heldout={k: 2.0 for k, _, _ in abl.COLUMNS})
   t = abl.table([r], ["full", "no_csa"])
   assert "| full |" in t and "no_csa" not in t and "1.000 / 2.000" in t
+  r2 = dict(r, fit={k: 3.0 for k, _, _ in abl.COLUMNS})
+  t2 = abl.table([r, r2], ["full"])
+  assert "2.000±1.414 / 2.000±0.000" in t2 and t2.rstrip().endswith("| 2 |")
