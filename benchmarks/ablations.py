@@ -82,7 +82,8 @@ def _train(setup, state, pool, n, curve):
     b = jax.tree.map(lambda x: jax.device_put(x, setup.batch_sharding), pool[i % len(pool)])
     state, m = setup.step_fn(state, b, None)
     m = jax.device_get(m)
-    curve.append({k: float(m[k]) for k in ("total", "joint", "pose", "depth", "rgb") if k in m})
+    curve.append({k: round(float(m[k]), 5) for k in ("total", "joint", "pose", "depth", "rgb")
+                  if k in m})
   return state
 
 
@@ -181,7 +182,7 @@ def main(argv=None):
         continue
       print(f"[ablations] {v} seed {seed}: training", flush=True)
       r = run_variant(v, seed, args)
-      path.write_text(json.dumps(r, indent=1))
+      path.write_text(json.dumps(r, separators=(",", ":")))
       results.append(r)
       print(f"[ablations] {v} seed {seed}: {r['train_s']} s, fit "
             + ", ".join(f"{k} {r['fit'][k]:.3f}" for k, _, _ in COLUMNS if k in r["fit"]),
