@@ -79,19 +79,14 @@ def _group_layout(table, counts, ox, oy, tiles_per_group, chunk, sentinel):
     return table, counts.reshape(ng, tg), ox.reshape(ng, tg), oy.reshape(ng, tg), (ng, tg, nt)
 
 
-def _prologue(feats, table, counts, ox, oy, cfg: CompositeConfig):
-    """What forward and backward both start from: feature count, dtype, lane offsets, the
-    grouped tile layout (`_group_layout`) and the number of chunks per tile list."""
-    nf = feats.shape[0] - NUM_GEOM
-    *grouped, dims = _group_layout(table, counts, ox, oy, cfg.tiles_per_group, cfg.chunk,
-                                   feats.shape[1] - 1)
-    return nf, feats.dtype, _lane_offsets(feats.dtype), tuple(grouped), dims, grouped[0].shape[1]
-
-
 def _forward_impl(feats, table, counts, ox, oy, cfg: CompositeConfig):
     """Returns acc [F, nt, P], t_final [nt, P], last [nt, P] int32 (-1: nothing blended)."""
-    nf, dtype, (lx, ly), (tables, counts_g, ox_g, oy_g), (ng, tg, nt), kc = _prologue(
-        feats, table, counts, ox, oy, cfg)
+    nf = feats.shape[0] - NUM_GEOM
+    dtype = feats.dtype
+    lx, ly = _lane_offsets(dtype)
+    tables, counts_g, ox_g, oy_g, (ng, tg, nt) = _group_layout(
+        table, counts, ox, oy, cfg.tiles_per_group, cfg.chunk, feats.shape[1] - 1)
+    kc = tables.shape[1]
 
     def group_fn(args):
         tab, cnt, gx, gy = args                                  # [kc, chunk, tg], [tg] x3
@@ -132,8 +127,12 @@ def _forward_impl(feats, table, counts, ox, oy, cfg: CompositeConfig):
 def _backward_impl(feats, table, counts, ox, oy, t_final, last, g_acc, g_trans,
                    cfg: CompositeConfig):
     """Cotangent of feats [6+F, I+1] given cotangents of acc [F, nt, P] and t_final [nt, P]."""
-    nf, dtype, (lx, ly), (tables, counts_g, ox_g, oy_g), (ng, tg, nt), kc = _prologue(
-        feats, table, counts, ox, oy, cfg)
+    nf = feats.shape[0] - NUM_GEOM
+    dtype = feats.dtype
+    lx, ly = _lane_offsets(dtype)
+    tables, counts_g, ox_g, oy_g, (ng, tg, nt) = _group_layout(
+        table, counts, ox, oy, cfg.tiles_per_group, cfg.chunk, feats.shape[1] - 1)
+    kc = tables.shape[1]
     pad = ng * tg - nt
 
     def to_groups(x, fill=0):
