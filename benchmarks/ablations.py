@@ -26,6 +26,7 @@ a markdown table (means over seeds) that RESULTS.md quotes. A finished run is no
 import argparse
 import importlib
 import json
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -41,8 +42,9 @@ VARIANTS = {
     "single_stage": "ablation_single_stage",
 }
 # Columns of the printed table: (metric key, header, format)
-COLUMNS = (("pose", "pose loss", "{:.3f}"), ("type_acc", "type acc", "{:.3f}"), ("axis_err_deg", "axis err °", "{:.1f}"),
-           ("pivot_err", "pivot err", "{:.3f}"), ("theta_err_deg", "θ err °", "{:.1f}"),
+COLUMNS = (("pose", "pose loss", "{:.3f}"), ("type_acc", "type acc", "{:.3f}"),
+           ("axis_err_deg", "axis err °", "{:.1f}"), ("pivot_err", "pivot err", "{:.3f}"),
+           ("theta_err_deg", "θ err °", "{:.1f}"),
            ("depth_absrel", "depth AbsRel", "{:.3f}"), ("psnr", "PSNR (input views)", "{:.2f}"))
 
 
@@ -70,17 +72,18 @@ def probe_config(variant, args, seed, *, rgb):
   return c
 
 
-def _pool(c, split, n):
+def _pool(c, split, n, mesh):
+  """The first n batches of `split`, on the device once (every step and eval reuses them)."""
   from artsplat_jax.train import data as data_lib
+  from artsplat_jax.train import sharding as sh
   it = data_lib.make_iterator(c.data, split, process_index=0, process_count=1)
-  return [next(it) for _ in range(n)]
+  return [sh.to_global(next(it), mesh) for _ in range(n)]
 
 
 def _train(setup, state, pool, n, curve):
   import jax
   for i in range(n):
-    b = jax.tree.map(lambda x: jax.device_put(x, setup.batch_sharding), pool[i % len(pool)])
-    state, m = setup.step_fn(state, b, None)
+    state, m = setup.step_fn(state, pool[i % len(pool)], None)
     m = jax.device_get(m)
     curve.append({k: round(float(m[k]), 5) for k in ("total", "joint", "pose", "depth", "rgb")
                   if k in m})
@@ -90,8 +93,7 @@ def _train(setup, state, pool, n, curve):
 def _evaluate(setup, state, pool):
   import jax
   acc = None
-  for host in pool:
-    b = jax.tree.map(lambda x: jax.device_put(x, setup.batch_sharding), host)
+  for b in pool:
     m = {k: float(v) for k, v in jax.device_get(setup.eval_fn(state.params, b, None)).items()}
     acc = m if acc is None else {k: acc[k] + m[k] for k in acc}
   return {k: v / len(pool) for k, v in acc.items()}
@@ -106,7 +108,7 @@ def run_variant(variant, seed, args):
   n1 = args.stage1 + args.stage2 if single else args.stage1
   c1 = probe_config(variant, args, seed, rgb=single)
   c1.total_steps = n1
-  fit, held = _pool(c1, "train", args.fit), _pool(c1, "val", args.heldout)
+  fit, held = _pool(c1, "train", args.fit, mesh), _pool(c1, "val", args.heldout, mesh)
   t0 = time.perf_counter()
   s1 = loop.build(c1, mesh)
   curve = []
@@ -127,11 +129,8 @@ def run_variant(variant, seed, args):
 
 def _mean_sd(xs, fmt):
   """'m' for one run, 'm±sd' (sample standard deviation over seeds) for several."""
-  m = sum(xs) / len(xs)
-  if len(xs) < 2:
-    return fmt.format(m)
-  sd = (sum((x - m) ** 2 for x in xs) / (len(xs) - 1)) ** 0.5
-  return fmt.format(m) + "±" + fmt.format(sd)
+  m = fmt.format(statistics.mean(xs))
+  return m if len(xs) < 2 else m + "±" + fmt.format(statistics.stdev(xs))
 
 
 def table(results, variants):

@@ -36,15 +36,10 @@ def _rot_err_deg(Ra, Rb):
   return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
 
 
-def _centres(E):
-  R, t = E[..., :3, :3], E[..., :3, 3]
-  return -np.einsum("...ji,...j->...i", R, t)
-
-
 def diagnose_object(model, ex):
-  from artsplat_jax.data.example import _centre_K_for_vggt_unproject
+  from artsplat_jax.data.example import world_points
+  from artsplat_jax.geometry import camera_centers
   from artsplat_jax.eval.metrics import psnr
-  from artsplat_jax.geometry import unproject_depth
   from artsplat_jax.infer import predict as P
   from artsplat_jax.infer.rendering import render_gaussians
 
@@ -54,17 +49,16 @@ def diagnose_object(model, ex):
   rot = [_rot_err_deg(pE[s, v, :, :3], gE[s, v, :, :3]) for s in range(S) for v in range(V)][1:]
   # the same error for the trivial guess "every camera is camera 0" (identity rotation)
   rot0 = [_rot_err_deg(np.eye(3), gE[s, v, :, :3]) for s in range(S) for v in range(V)][1:]
-  cen = np.linalg.norm(_centres(pE) - _centres(gE), axis=-1).reshape(-1)[1:]
+  cen = np.linalg.norm(np.asarray(camera_centers(pE) - camera_centers(gE)), axis=-1).reshape(-1)[1:]
   pd, gd, fg = np.asarray(preds.depth), ex["depth"], ex["mask"]
   ratio = np.median(gd[fg] / np.maximum(pd[fg], 1e-6))
   absrel = float(np.mean(np.abs(pd[fg] - gd[fg]) / gd[fg]))
   absrel_s = float(np.mean(np.abs(ratio * pd[fg] - gd[fg]) / gd[fg]))
 
   g = preds.gaussians
-  gt_cam_pts = np.asarray(unproject_depth(
-      preds.depth.reshape(S * V, H, W), ex["extrinsics"].reshape(S * V, 3, 4),
-      _centre_K_for_vggt_unproject(ex["intrinsics"]).reshape(S * V, 3, 3))).reshape(S, V, H, W, 3)
-  means = dict(model=np.asarray(g.means), gt_cam=gt_cam_pts, gt_geo=ex["points"])
+  # predicted depth (> 0 everywhere: exp activation) placed by the GT cameras
+  means = dict(model=np.asarray(g.means), gt_cam=world_points(pd, gE, ex["intrinsics"]),
+               gt_geo=ex["points"])
   out = dict(name=ex["object_name"], rot_err_deg=float(np.mean(rot)),
              rot_err_identity_deg=float(np.mean(rot0)),
              centre_err=float(np.mean(cen)), depth_absrel=absrel, depth_absrel_scaled=absrel_s,
