@@ -36,6 +36,9 @@ def base_config():
   c.data.num_threads = 2
   c.data.num_workers = 0                # grain worker processes (spawned; 0 = in-process)
   c.data.prefetch = 2
+  # training curricula (store only; validation always samples the whole hemisphere):
+  c.data.view_curriculum = None         # (start_deg, ramp_steps): views near the first, widening
+  c.data.max_joints = None              # e.g. 1: single-joint objects only
 
   # --- mesh: data × fsdp (Auto axes; see artsplat_jax/train/sharding.py)
   c.mesh = ml_collections.ConfigDict()
@@ -59,7 +62,7 @@ def base_config():
   # --- losses (paper Sec. 3.4 / 4.1; VGGT's pose/depth settings)
   c.loss = ml_collections.ConfigDict()
   c.loss.weights = ml_collections.ConfigDict(
-      dict(pose=3.0, depth=3.0, joint=5.0, consist=0.5, smooth=0.1, rgb=0.0))
+      dict(pose=3.0, depth=3.0, joint=5.0, consist=0.5, smooth=0.1, points=0.0, rgb=0.0))
   c.loss.pose = ml_collections.ConfigDict(
       dict(weight_T=1.0, weight_R=1.0, weight_FL=0.5, stage_decay=0.6, min_valid_pixels=100))
   c.loss.depth = ml_collections.ConfigDict(
@@ -67,6 +70,9 @@ def base_config():
   c.loss.joint = ml_collections.ConfigDict(dict(huber_delta_theta=1.0, huber_delta_d=1.0,
                                                 type_balance=False))   # True: class-balanced CE
   c.loss.smooth = ml_collections.ConfigDict(dict(channels=None))
+  # VGGT's point-map loss (an auxiliary outside the paper; weight 0 = off; needs the point head)
+  c.loss.points = ml_collections.ConfigDict(
+      dict(gamma=1.0, alpha=0.2, quantile=0.98, min_elements=1000, normal_scales=3))
   c.loss.rgb = ml_collections.ConfigDict(dict(
       lpips_weight=0.1,
       lpips_path=os.path.expanduser("~/.cache/artsplat_jax/lpips_vgg16.npz"),

@@ -54,6 +54,23 @@ def test_rodrigues_right_handed():
   np.testing.assert_allclose(R @ jnp.array([1.0, 0.0, 0.0]), [0.0, 1.0, 0.0], atol=1e-6)
 
 
+@given(unit_vec(), st.floats(0.0, np.pi, allow_nan=False), unit_vec(), angle)
+def test_rotation_angle_is_the_relative_rotation_angle(a, th, b, phi):
+  # R_a = rod(a, th) R_b: the relative rotation R_a R_b^T is rod(a, th), whose angle is th
+  Rb = g.rodrigues(jnp.asarray(b), phi)
+  Ra = g.rodrigues(jnp.asarray(a), th) @ Rb
+  np.testing.assert_allclose(g.rotation_angle(Ra, Rb), th, atol=2e-3)
+  np.testing.assert_allclose(g.rotation_angle(Rb, Ra), th, atol=2e-3)   # symmetric
+
+
+def test_rotation_angle_batched_vmapped_and_finite_at_identity():
+  R = g.rodrigues(jnp.array([[0.0, 0, 1], [1.0, 0, 0]]), jnp.array([0.3, np.pi]))
+  np.testing.assert_allclose(g.rotation_angle(R, jnp.eye(3)), [0.3, np.pi], atol=1e-5)
+  np.testing.assert_allclose(jax.vmap(g.rotation_angle)(R, R), [0.0, 0.0], atol=1e-6)
+  grad = jax.grad(lambda A: g.rotation_angle(A, jnp.eye(3)))(jnp.eye(3))
+  assert _all_finite(grad)
+
+
 @given(st.integers(0, 2**31 - 1))
 def test_quat_product_matches_matrix_product(seed):
   rng = np.random.default_rng(seed)

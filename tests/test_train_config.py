@@ -22,7 +22,8 @@ def test_config_builds_model_config(name):
   mcfg = loop.model_config(c)
   assert c.data.height % mcfg.patch_size == 0
   assert c.optim.total_steps == c.total_steps
-  assert set(c.loss.weights.keys()) == {"pose", "depth", "joint", "consist", "smooth", "rgb"}
+  assert set(c.loss.weights.keys()) == {"pose", "depth", "joint", "consist", "smooth", "points",
+                                        "rgb"}
 
 
 def test_paper_hyperparameters_in_full_configs():
@@ -34,6 +35,11 @@ def test_paper_hyperparameters_in_full_configs():
   assert o.lr_mult["lora"] == 0.1
   w = c1.loss.weights
   assert (w.pose, w.depth, w.joint, w.consist, w.smooth, w.rgb) == (3, 3, 5, 0.5, 0.1, 0)
+  # the from-scratch auxiliaries and curricula (issue 13) stay off at paper scale
+  for c in (c1, c2):
+    assert c.loss.weights.points == 0.0
+    assert c.data.view_curriculum is None and c.data.max_joints is None
+    assert not loop.model_config(c).use_point_head
   assert c2.loss.weights.rgb == 1.0 and c2.loss.rgb.lpips_weight == 0.1
   assert (c1.total_steps, c2.total_steps) == (80_000, 40_000)
   assert loop.model_config(c1).dtype == "bfloat16"

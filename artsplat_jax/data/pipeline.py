@@ -37,6 +37,10 @@ class PipelineConfig:
   batching: one example per element). num_epochs: None = repeat forever.
   shard_index / shard_count: None = jax.process_index() / jax.process_count().
   num_workers: grain worker processes (0 = in-process); read_threads: grain read threads.
+  view_curriculum: None (views drawn uniformly) or (start_deg, ramp_steps): the views of an
+    example lie within `view_spread_deg(step, ...)` of the first one (see there); the step is
+    the example's position in this process's stream divided by batch_size.
+  max_joints: None, or drop objects with more joints (e.g. 1: single-joint objects only).
   """
   root: str = ""
   split: str = "train"
@@ -54,19 +58,63 @@ class PipelineConfig:
   read_threads: int = 2
   prefetch_buffer_size: int = 4
   drop_remainder: bool = True
+  # curricula (stored source, training only; see `view_spread_deg` and `max_joints`)
+  view_curriculum: tuple | None = None   # (start_deg, ramp_steps): widen the views' spread
+  max_joints: int | None = None          # keep only objects with at most this many joints
   # on-the-fly source only
   image_size: int = 112
   categories: tuple = CATEGORIES
   num_objects: int = 1_000_000
 
 
-class SampleStoredExample(grain.transforms.RandomMap):
-  """object index -> one example: S random states of its stored ones, V random views each."""
+def view_spread_deg(step, start_deg: float, ramp_steps: int) -> float:
+  """The view-baseline curriculum: the largest angle (deg) between the optical axis of an
+  example's first view and any of its other views at training step `step`. Grows linearly from
+  start_deg to 180 (the whole hemisphere, i.e. no constraint) over ramp_steps steps."""
+  if ramp_steps <= 0:
+    return 180.0
+  return float(start_deg + (180.0 - start_deg) * min(1.0, max(step, 0) / ramp_steps))
 
-  def __init__(self, root, names, num_states, num_views, max_parts):
+
+def curriculum_views(extrinsics, states, num_views, spread_deg, rng):
+  """Views [S, V] of `states` whose optical axes lie within spread_deg of the first view's.
+
+  extrinsics: [S_all, V_all, 3, 4] world w2c of the object. View 0 of the first state is drawn
+  uniformly; every other view of every state is drawn (without replacement) among that state's
+  views within the spread, topped up with the nearest ones where fewer qualify.
+  """
+  fwd = np.asarray(extrinsics, np.float64)[..., 2, :3]        # optical axes, world [S, V, 3]
+  first = int(rng.integers(fwd.shape[1]))
+  f0 = fwd[states[0], first]
+  out = []
+  for i, s in enumerate(states):
+    ang = np.degrees(np.arccos(np.clip(fwd[s] @ f0, -1.0, 1.0)))
+    cand = np.arange(fwd.shape[1])
+    if i == 0:
+      cand = cand[cand != first]
+    need = num_views - 1 if i == 0 else num_views
+    ok = cand[ang[cand] <= spread_deg]
+    if len(ok) < need:
+      ok = cand[np.argsort(ang[cand], kind="stable")[:need]]
+    pick = rng.choice(ok, need, replace=False)
+    out.append(np.concatenate([[first], pick]) if i == 0 else pick)
+  return np.stack(out)
+
+
+class SampleStoredExample(grain.transforms.RandomMap):
+  """object index -> one example: S random states of its stored ones, V random views each.
+
+  With `view_curriculum` = (start_deg, ramp_steps) the element is (position, object index) and
+  the views follow `curriculum_views` at step position // batch_size.
+  """
+
+  def __init__(self, root, names, num_states, num_views, max_parts, view_curriculum=None,
+               batch_size=1):
     self.root = str(root)
     self.names = list(names)
     self.S, self.V, self.max_parts = num_states, num_views, max_parts
+    self.view_curriculum = None if view_curriculum is None else tuple(view_curriculum)
+    self.batch_size = max(1, int(batch_size))
     self._records = {}
 
   def record(self, index) -> store.ObjectRecord:
@@ -75,13 +123,18 @@ class SampleStoredExample(grain.transforms.RandomMap):
       self._records[name] = store.ObjectRecord(self.root, name)
     return self._records[name]
 
-  def random_map(self, index, rng: np.random.Generator):
+  def random_map(self, element, rng: np.random.Generator):
+    position, index = element if self.view_curriculum is not None else (None, element)
     rec = self.record(int(index))
     if rec.num_states < self.S or rec.num_views < self.V:
       raise ValueError(f"{rec.name}: has {rec.num_states} states x {rec.num_views} views, "
                        f"cannot sample S={self.S}, V={self.V}")
     st = rng.choice(rec.num_states, self.S, replace=False)
-    views = np.stack([rng.choice(rec.num_views, self.V, replace=False) for _ in st])
+    if self.view_curriculum is None:
+      views = np.stack([rng.choice(rec.num_views, self.V, replace=False) for _ in st])
+    else:
+      spread = view_spread_deg(int(position) // self.batch_size, *self.view_curriculum)
+      views = curriculum_views(rec.extrinsics, st, self.V, spread, rng)
     return stored_example(rec, st, views, self.max_parts, object_index=int(index))
 
   def __getstate__(self):
@@ -114,7 +167,11 @@ def _shard(cfg):
   return cfg.shard_index, cfg.shard_count
 
 
-def _finish(ds: grain.MapDataset, cfg, transform) -> grain.IterDataset:
+def _with_position(k, x):
+  return k, x
+
+
+def _finish(ds: grain.MapDataset, cfg, transform, *, with_position: bool = False) -> grain.IterDataset:
   i, n = _shard(cfg)
   ds = ds[i::n]
   if len(ds) == 0:
@@ -122,6 +179,8 @@ def _finish(ds: grain.MapDataset, cfg, transform) -> grain.IterDataset:
   if cfg.shuffle:
     ds = ds.shuffle(seed=cfg.seed)
   ds = ds.repeat(cfg.num_epochs)
+  if with_position:      # (position in the stream, element): what a curriculum is a function of
+    ds = ds.map_with_index(_with_position)
   ds = ds.random_map(transform, seed=cfg.seed)
   if cfg.batch_size:
     ds = ds.batch(cfg.batch_size, drop_remainder=cfg.drop_remainder)
@@ -148,8 +207,23 @@ def make_dataset(cfg: PipelineConfig) -> grain.IterDataset:
   names = man["splits"][cfg.split]
   if not names:
     raise ValueError(f"make_dataset: split {cfg.split!r} of {cfg.root} is empty")
-  tf = SampleStoredExample(cfg.root, names, cfg.num_states, cfg.num_views, cfg.max_parts)
-  return _finish(grain.MapDataset.range(len(names)), cfg, tf)
+  if cfg.max_joints is not None:
+    names = [n for n in names if num_joints(cfg.root, n) <= cfg.max_joints]
+    if not names:
+      raise ValueError(f"make_dataset: no object of split {cfg.split!r} in {cfg.root} has at "
+                       f"most max_joints={cfg.max_joints} joints")
+  if cfg.view_curriculum is not None and len(cfg.view_curriculum) != 2:
+    raise ValueError(f"PipelineConfig: view_curriculum must be (start_deg, ramp_steps), got "
+                     f"{cfg.view_curriculum!r}")
+  tf = SampleStoredExample(cfg.root, names, cfg.num_states, cfg.num_views, cfg.max_parts,
+                           cfg.view_curriculum, cfg.batch_size)
+  return _finish(grain.MapDataset.range(len(names)), cfg, tf,
+                 with_position=cfg.view_curriculum is not None)
+
+
+def num_joints(root, name) -> int:
+  """Number of joints of stored object `name` (from its meta.json)."""
+  return len(store.ObjectRecord(root, name).meta["joints"]["types"])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -257,6 +331,9 @@ def make_procedural_dataset(cfg: PipelineConfig) -> grain.IterDataset:
   distinct objects, categories cycled, cfg.image_size square images; no disk cache)."""
   if cfg.image_size % 14:
     raise ValueError(f"make_procedural_dataset: image_size must be a multiple of 14, got {cfg.image_size}")
+  if cfg.view_curriculum is not None or cfg.max_joints is not None:
+    raise ValueError("make_procedural_dataset: view_curriculum / max_joints apply to stored "
+                     "datasets only (data.kind='store')")
   tf = RenderProceduralExample(cfg.categories, cfg.image_size, cfg.num_states, cfg.num_views,
                                cfg.max_parts, cfg.seed)
   return _finish(grain.MapDataset.range(cfg.num_objects), cfg, tf)

@@ -18,7 +18,7 @@ from artsplat_jax.geometry.lines import (axis_angle_error_deg, closest_point_on_
 from artsplat_jax.geometry.quaternion import (quat_conjugate, quat_from_axis_angle,
                                               quat_multiply, quat_normalize, quat_to_rotmat,
                                               rotmat_to_quat, wxyz_to_xyzw, xyzw_to_wxyz)
-from artsplat_jax.geometry.rotation import rodrigues, skew
+from artsplat_jax.geometry.rotation import rodrigues, rotation_angle, skew
 
 __all__ = [
     "STATIC", "REVOLUTE", "PRISMATIC", "articulate",
@@ -27,7 +27,7 @@ __all__ = [
     "line_distance", "normalize_to_first_camera", "perpendicular_distance", "pixel_grid",
     "plucker", "pose_encoding_to_extri_intri", "project_points", "quat_conjugate",
     "quat_from_axis_angle", "quat_multiply", "quat_normalize", "quat_to_rotmat", "rodrigues",
-    "rotmat_to_quat", "safe_norm", "safe_normalize", "safe_sqrt", "skew", "to_homogeneous",
+    "rotation_angle", "rotmat_to_quat", "safe_norm", "safe_normalize", "safe_sqrt", "skew", "to_homogeneous",
     "transform_points", "unproject_depth", "vggt_to_pixel_center_K", "wxyz_to_xyzw",
     "xyzw_to_wxyz",
 ]

@@ -35,7 +35,11 @@ def make_iterator(cfg, split: str = "train", *, process_index=None, process_coun
         shuffle=split == "train", shard_index=pi, shard_count=pc, num_workers=cfg.num_workers,
         read_threads=cfg.num_threads, prefetch_buffer_size=cfg.prefetch,
         image_size=cfg.height, num_objects=cfg.num_examples if split == "train"
-        else cfg.num_val_examples)
+        else cfg.num_val_examples,
+        # curricula shape the training stream only: validation measures the real task
+        view_curriculum=(tuple(cfg.get("view_curriculum")) if split == "train"
+                         and cfg.get("view_curriculum") is not None else None),
+        max_joints=cfg.get("max_joints") if split == "train" else None)
     if cfg.kind == "procedural" and cfg.height != cfg.width:
       raise ValueError("data.kind='procedural' renders square images: set height == width")
     make = pipeline.make_dataset if cfg.kind == "store" else pipeline.make_procedural_dataset

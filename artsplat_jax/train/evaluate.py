@@ -6,6 +6,11 @@ Per-pixel metrics over the GT pixel sets of the batch (means over the B objects)
   pivot_err     d_perp of the predicted pivot from the GT axis line (revolute pixels)
   theta_err_deg |θ − θ*| in degrees (revolute); d_err |d − d*| (prismatic, normalized units)
   depth_absrel  |D̂ − D| / D (foreground)
+Camera metrics over the frames other than frame 0 (which defines the frame):
+  rot_err_deg           geodesic angle between predicted and GT camera rotations
+  rot_err_identity_deg  the same for the guess "every camera is camera 0" (the constant the
+                        camera head collapses to when it learns nothing): the bar to beat
+  centre_err            distance of predicted from GT camera centres (normalized units)
   psnr          of the stage-2 renders vs the input images (only when the rgb loss is on)
 """
 
@@ -36,6 +41,19 @@ def joint_metrics(preds, batch):
   )
 
 
+def camera_metrics(preds, batch):
+  """Rotation / centre errors of the predicted cameras of frames 1..N-1 (module docstring)."""
+  pe = preds.extrinsics.astype(jnp.float32).reshape((-1, 3, 4))[1:]
+  ge = batch["extrinsics"].reshape((-1, 3, 4))[1:]
+  eye = jnp.broadcast_to(jnp.eye(3, dtype=jnp.float32), ge[..., :3].shape)
+  return dict(
+      rot_err_deg=jnp.mean(jnp.degrees(geo.rotation_angle(pe[..., :3], ge[..., :3]))),
+      rot_err_identity_deg=jnp.mean(jnp.degrees(geo.rotation_angle(eye, ge[..., :3]))),
+      centre_err=jnp.mean(jnp.linalg.norm(geo.camera_centers(pe) - geo.camera_centers(ge),
+                                          axis=-1)),
+  )
+
+
 def make_eval_step(graphdef, loss_cfg, batch_sharding, const_sharding, metric_sharding, *,
                    params_sharding):
   """jit of f(params, batch, lpips_params) -> dict of mean validation metrics."""
@@ -44,6 +62,7 @@ def make_eval_step(graphdef, loss_cfg, batch_sharding, const_sharding, metric_sh
     preds = model_lib.apply(graphdef, params, batch["images"])
     out = dict(compute_losses(preds, batch, loss_cfg, lpips_params))
     out.update(joint_metrics(preds, batch))
+    out.update(camera_metrics(preds, batch))
     if loss_cfg.weights.rgb > 0:
       rendered, _ = render_states(preds, batch, loss_cfg.rgb)
       mse = jnp.mean((rendered - batch["images"]) ** 2)

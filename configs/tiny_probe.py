@@ -1,0 +1,95 @@
+"""Fixed-budget learning probes of the tiny model (issue 13): what makes it learn cross-view
+geometry on 2 CPU cores. The argument is a '+'-joined list of modifications of tiny stage 1:
+
+  python train.py --config=configs/tiny_probe.py:points+pose_first+curriculum \
+      --workdir=runs/probe_ppc --config.data.root=/work/data_cache/proc112
+  python benchmarks/probes.py runs/probe_*          # the table of validation curves
+
+No argument (or "baseline") is tiny stage 1 itself with the probe's logging. Modifications:
+  points      VGGT's point head + point-map loss (weight 3, as depth): dense supervision of
+              where every pixel lies in camera 0's frame
+  pose_first  pose, depth (and points) only: the joint, consistency and smoothness weights 0,
+              single-joint objects (a first stage before the joint terms)
+  curriculum  views within 30° of the first view at step 0, widening linearly to the whole
+              hemisphere at step 1800 (60% of the default 3000 steps)
+  batch2      2 objects per step
+  lr1e3       peak learning rate 1e-3 (tiny stage 1: 3e-4)
+  wide        width 192, 6 heads (camera/CSA heads follow)
+  deep        8 alternating-attention layers (DPT reads layers 1, 3, 5, 7)
+  dino        a 2-layer DINO-style patch embed (ViT blocks with registers) instead of one conv
+  patch8      8-pixel patches: 14 × 14 tokens per 112² frame instead of 8 × 8
+Every probe validates every 100 steps on the same 10 validation examples (camera rotation
+error next to the identity guess, axis error, type accuracy, depth AbsRel). The paper-scale
+configs are untouched by all of this.
+"""
+
+from configs import tiny_stage1
+
+
+def _points(c):
+  c.model.overrides["use_point_head"] = True
+  c.loss.weights.points = 3.0
+
+
+def _pose_first(c):
+  c.loss.weights.joint = c.loss.weights.consist = c.loss.weights.smooth = 0.0
+  c.data.max_joints = 1
+
+
+def _curriculum(c):
+  c.data.view_curriculum = (30.0, 1800)
+
+
+def _batch2(c):
+  c.data.batch_size = 2
+  c.train.eval_batches = 5          # the same 10 validation examples as every other probe
+
+
+def _lr1e3(c):
+  c.optim.lr, c.optim.end_lr = 1e-3, 1e-4
+
+
+def _wide(c):
+  c.model.overrides.update(embed_dim=192, num_heads=6, camera_num_heads=6, csa_num_heads=6)
+
+
+def _deep(c):
+  c.model.overrides.update(depth=8, intermediate_layer_idx=(1, 3, 5, 7))
+
+
+def _dino(c):
+  w = c.model.overrides.get("embed_dim", 128)
+  c.model.overrides.update(patch_embed="dino", dino_depth=2, dino_num_heads=w // 32,
+                           dino_pos_grid=8)
+
+
+def _patch8(c):
+  c.model.overrides.update(patch_size=8)
+  if c.model.overrides.get("patch_embed") == "dino":
+    c.model.overrides["dino_pos_grid"] = 14
+
+
+MODIFICATIONS = dict(points=_points, pose_first=_pose_first, curriculum=_curriculum,
+                     batch2=_batch2, lr1e3=_lr1e3, wide=_wide, deep=_deep, dino=_dino,
+                     patch8=_patch8)
+# order of application: dims before the modules that read them
+_ORDER = ("wide", "deep", "dino", "patch8", "points", "pose_first", "batch2", "lr1e3",
+          "curriculum")
+
+
+def get_config(arg=None):
+  c = tiny_stage1.get_config()
+  c.total_steps = 3000
+  c.model.overrides = {}
+  c.train.eval_every = 100
+  c.train.eval_batches = 10
+  c.train.save_every = 100
+  c.train.keep = 2
+  names = [] if arg in (None, "", "baseline") else arg.split("+")
+  unknown = sorted(set(names) - set(MODIFICATIONS))
+  if unknown:
+    raise ValueError(f"tiny_probe: unknown modifications {unknown}; known {sorted(MODIFICATIONS)}")
+  for n in _ORDER:
+    if n in names:
+      MODIFICATIONS[n](c)
+  return c
