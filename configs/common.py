@@ -39,6 +39,8 @@ def base_config():
   # training curricula (store only; validation always samples the whole hemisphere):
   c.data.view_curriculum = None         # (start_deg, ramp_steps): views near the first, widening
   c.data.max_joints = None              # e.g. 1: single-joint objects only
+  c.data.downsample = 1                 # store: frames downsampled by this integer factor
+                                        # (height/width are then the downsampled size)
 
   # --- mesh: data × fsdp (Auto axes; see artsplat_jax/train/sharding.py)
   c.mesh = ml_collections.ConfigDict()

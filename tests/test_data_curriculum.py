@@ -98,3 +98,18 @@ def test_max_joints_keeps_single_joint_objects(root):
 def test_curricula_refused_for_the_on_the_fly_source():
   with pytest.raises(ValueError, match="stored datasets only"):
     pipeline.make_procedural_dataset(PipelineConfig(view_curriculum=(20.0, 10)))
+
+
+def test_downsampled_pipeline_keeps_the_contract(root):
+  full = next(iter(pipeline.make_dataset(_cfg(root))))
+  half = next(iter(pipeline.make_dataset(_cfg(root, downsample=2))))
+  assert half["images"].shape == full["images"].shape[:3] + (14, 14, 3)
+  assert half["joint_map"].shape == full["joint_map"].shape[:3] + (14, 14, 11)
+  # same objects, states and views (the RNG stream is unchanged), intrinsics halved
+  np.testing.assert_array_equal(half["object_index"], full["object_index"])
+  np.testing.assert_allclose(half["intrinsics"][..., :2, :], full["intrinsics"][..., :2, :] / 2)
+  # the coarse mask is inside the fine one, and r̄ normalization holds on it
+  assert half["mask"].sum() > 0.5 * full["mask"].sum() / 4
+  d = np.linalg.norm(half["points"], axis=-1)
+  for i in range(2):
+    assert abs(d[i][half["mask"][i]].mean() - 1.0) < 1e-3

@@ -21,7 +21,7 @@ from pathlib import Path
 import grain
 import numpy as np
 
-from artsplat_jax.data import build, cameras, render, store
+from artsplat_jax.data import build, cameras, render, resample, store
 from artsplat_jax.data import joint_map as jm
 from artsplat_jax.data.assets import load_object
 from artsplat_jax.data.example import assemble_example, world_to_canonical
@@ -41,6 +41,8 @@ class PipelineConfig:
     example lie within `view_spread_deg(step, ...)` of the first one (see there); the step is
     the example's position in this process's stream divided by batch_size.
   max_joints: None, or drop objects with more joints (e.g. 1: single-joint objects only).
+  downsample: integer factor (stored source): frames at (H/f, W/f) through
+    `resample.downsample_frames`, for a cheaper low-resolution stage.
   """
   root: str = ""
   split: str = "train"
@@ -61,6 +63,7 @@ class PipelineConfig:
   # curricula (stored source, training only; see `view_spread_deg` and `max_joints`)
   view_curriculum: tuple | None = None   # (start_deg, ramp_steps): widen the views' spread
   max_joints: int | None = None          # keep only objects with at most this many joints
+  downsample: int = 1                    # stored source: frames downsampled by this factor
   # on-the-fly source only
   image_size: int = 112
   categories: tuple = CATEGORIES
@@ -109,12 +112,13 @@ class SampleStoredExample(grain.transforms.RandomMap):
   """
 
   def __init__(self, root, names, num_states, num_views, max_parts, view_curriculum=None,
-               batch_size=1):
+               batch_size=1, downsample=1):
     self.root = str(root)
     self.names = list(names)
     self.S, self.V, self.max_parts = num_states, num_views, max_parts
     self.view_curriculum = None if view_curriculum is None else tuple(view_curriculum)
     self.batch_size = max(1, int(batch_size))
+    self.downsample = int(downsample)
     self._records = {}
 
   def record(self, index) -> store.ObjectRecord:
@@ -135,7 +139,8 @@ class SampleStoredExample(grain.transforms.RandomMap):
     else:
       spread = view_spread_deg(int(position) // self.batch_size, *self.view_curriculum)
       views = curriculum_views(rec.extrinsics, st, self.V, spread, rng)
-    return stored_example(rec, st, views, self.max_parts, object_index=int(index))
+    return stored_example(rec, st, views, self.max_parts, object_index=int(index),
+                          downsample=self.downsample)
 
   def __getstate__(self):
     d = dict(self.__dict__)
@@ -143,14 +148,23 @@ class SampleStoredExample(grain.transforms.RandomMap):
     return d
 
 
-def stored_example(rec: store.ObjectRecord, states, views, max_parts=jm.DEFAULT_MAX_PARTS,
-                   object_index=0, targets=None) -> dict:
-  """Example from stored frames states [S] x views [S, V] (+ optional target views [S, T])."""
+def _read(rec, states, views, downsample):
   f = rec.read_frames(states, views)
+  if downsample != 1:
+    f["rgb"], f["depth"], f["part"], f["intrinsics"] = resample.downsample_frames(
+        f["rgb"], f["depth"], f["part"], f["intrinsics"], downsample)
+  return f
+
+
+def stored_example(rec: store.ObjectRecord, states, views, max_parts=jm.DEFAULT_MAX_PARTS,
+                   object_index=0, targets=None, downsample: int = 1) -> dict:
+  """Example from stored frames states [S] x views [S, V] (+ optional target views [S, T]),
+  optionally downsampled by an integer factor (`resample.downsample_frames`)."""
+  f = _read(rec, states, views, downsample)
   types, axes, pivots, values, s = rec.joints()
   tg = None
   if targets is not None:
-    t = rec.read_frames(states, targets)
+    t = _read(rec, states, targets, downsample)
     tg = dict(rgb=t["rgb"], depth=t["depth"], part=t["part"], extri=t["extrinsics"],
               K=t["intrinsics"])
   return assemble_example(f["rgb"], f["depth"], f["part"], f["extrinsics"], f["intrinsics"], types,
@@ -216,7 +230,7 @@ def make_dataset(cfg: PipelineConfig) -> grain.IterDataset:
     raise ValueError(f"PipelineConfig: view_curriculum must be (start_deg, ramp_steps), got "
                      f"{cfg.view_curriculum!r}")
   tf = SampleStoredExample(cfg.root, names, cfg.num_states, cfg.num_views, cfg.max_parts,
-                           cfg.view_curriculum, cfg.batch_size)
+                           cfg.view_curriculum, cfg.batch_size, cfg.downsample)
   return _finish(grain.MapDataset.range(len(names)), cfg, tf,
                  with_position=cfg.view_curriculum is not None)
 
@@ -331,9 +345,9 @@ def make_procedural_dataset(cfg: PipelineConfig) -> grain.IterDataset:
   distinct objects, categories cycled, cfg.image_size square images; no disk cache)."""
   if cfg.image_size % 14:
     raise ValueError(f"make_procedural_dataset: image_size must be a multiple of 14, got {cfg.image_size}")
-  if cfg.view_curriculum is not None or cfg.max_joints is not None:
-    raise ValueError("make_procedural_dataset: view_curriculum / max_joints apply to stored "
-                     "datasets only (data.kind='store')")
+  if cfg.view_curriculum is not None or cfg.max_joints is not None or cfg.downsample != 1:
+    raise ValueError("make_procedural_dataset: view_curriculum / max_joints / downsample apply "
+                     "to stored datasets only (data.kind='store'; image_size sets the size here)")
   tf = RenderProceduralExample(cfg.categories, cfg.image_size, cfg.num_states, cfg.num_views,
                                cfg.max_parts, cfg.seed)
   return _finish(grain.MapDataset.range(cfg.num_objects), cfg, tf)

@@ -39,7 +39,8 @@ def make_iterator(cfg, split: str = "train", *, process_index=None, process_coun
         # curricula shape the training stream only: validation measures the real task
         view_curriculum=(tuple(cfg.get("view_curriculum")) if split == "train"
                          and cfg.get("view_curriculum") is not None else None),
-        max_joints=cfg.get("max_joints") if split == "train" else None)
+        max_joints=cfg.get("max_joints") if split == "train" else None,
+        downsample=cfg.get("downsample", 1))
     if cfg.kind == "procedural" and cfg.height != cfg.width:
       raise ValueError("data.kind='procedural' renders square images: set height == width")
     make = pipeline.make_dataset if cfg.kind == "store" else pipeline.make_procedural_dataset
