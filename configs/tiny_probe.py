@@ -18,6 +18,8 @@ No argument (or "baseline") is tiny stage 1 itself with the probe's logging. Mod
   deep        8 alternating-attention layers (DPT reads layers 1, 3, 5, 7)
   dino        a 2-layer DINO-style patch embed (ViT blocks with registers) instead of one conv
   patch8      8-pixel patches: 14 × 14 tokens per 112² frame instead of 8 × 8
+  half        56² frames (the 112² store downsampled by 2, `data.downsample`): ~4× cheaper
+  patch7      7-pixel patches (with `half`: 8 × 8 tokens per 56² frame, as 112² with 14)
 Every probe validates every 100 steps on the same 10 validation examples (camera rotation
 error next to the identity guess, axis error, type accuracy, depth AbsRel). The paper-scale
 configs are untouched by all of this.
@@ -63,6 +65,16 @@ def _dino(c):
                            dino_pos_grid=8)
 
 
+def _half(c):
+  c.data.downsample = 2
+  c.data.height = c.data.width = 56
+  c.model.overrides["img_size"] = 56
+
+
+def _patch7(c):
+  c.model.overrides.update(patch_size=7)
+
+
 def _patch8(c):
   c.model.overrides.update(patch_size=8)
   if c.model.overrides.get("patch_embed") == "dino":
@@ -71,9 +83,9 @@ def _patch8(c):
 
 MODIFICATIONS = dict(points=_points, pose_first=_pose_first, curriculum=_curriculum,
                      batch2=_batch2, lr1e3=_lr1e3, wide=_wide, deep=_deep, dino=_dino,
-                     patch8=_patch8)
+                     patch8=_patch8, half=_half, patch7=_patch7)
 # order of application: dims before the modules that read them
-_ORDER = ("wide", "deep", "dino", "patch8", "points", "pose_first", "batch2", "lr1e3",
+_ORDER = ("half", "wide", "deep", "dino", "patch8", "patch7", "points", "pose_first", "batch2", "lr1e3",
           "curriculum")
 
 

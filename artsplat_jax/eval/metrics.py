@@ -65,6 +65,25 @@ def psnr(pred, gt) -> np.ndarray:
     return out[0] if squeeze else out
 
 
+def psnr_masked(pred, gt, mask) -> np.ndarray:
+  """PSNR in dB over the pixels of `mask` [..., H, W] only (channel-mean squared error over the
+  masked pixels, data range 1) of images [..., H, W, 3]. -> [B] (or scalar); NaN for a view
+  with an empty mask (callers average with nanmean)."""
+  squeeze = np.asarray(pred).ndim == 3
+  a, b = _check_images("psnr_masked", pred, gt)
+  m = np.asarray(mask, bool)
+  m = m[None] if m.ndim == 2 else m
+  if m.shape != a.shape[:-1]:
+    raise ValueError(f"eval.metrics.psnr_masked: mask {m.shape} must be the images' [B, H, W] "
+                     f"{a.shape[:-1]}")
+  se = np.mean((np.clip(np.asarray(a), 0, 1) - np.clip(np.asarray(b), 0, 1)) ** 2, axis=-1)
+  n = m.sum(axis=(1, 2))
+  mse = np.where(n > 0, (se * m).sum(axis=(1, 2)) / np.maximum(n, 1), np.nan)
+  with np.errstate(divide="ignore", invalid="ignore"):
+    out = -10.0 * np.log10(np.maximum(mse, 1e-10))
+  return out[0] if squeeze else out
+
+
 def ssim(pred, gt) -> np.ndarray:
     """SSIM (11x11 Gaussian, sigma 1.5, k1 .01, k2 .03, range 1) of images [..., H, W, 3]."""
     squeeze = np.asarray(pred).ndim == 3

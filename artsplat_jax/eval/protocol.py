@@ -6,6 +6,8 @@ Per held-out object (2 states x (4 input + 12 target views), `data.pipeline.load
     Ang (deg, sign-invariant) per GT movable part, Pos per GT revolute part; unmatched GT parts get
     the fixed penalties (90 deg, 1.0); the part-count error is reported separately;
   * appearance: PSNR / SSIM of renders of each observed state at its 12 target views, on white;
+    and `psnr_seen`, the PSNR over the target pixels whose surface some input view of that
+    state sees (`eval.visibility`; NaN-free mean over views with such pixels);
   * geometry: squared Chamfer distances on 10k points per surface. Predicted surfaces per part
     come from TSDF fusion of that part's rendered depth (the other parts removed) at the state's
     16 cameras (4 input + 12 target); GT surfaces are the GT part meshes (area-weighted samples),
@@ -25,7 +27,8 @@ import numpy as np
 
 from artsplat_jax.eval.matching import JointSpec, match_parts
 from artsplat_jax.eval.meshing import density_mesh, sample_surface, tsdf_fusion
-from artsplat_jax.eval.metrics import chamfer, psnr, ssim
+from artsplat_jax.eval.metrics import chamfer, psnr, psnr_masked, ssim
+from artsplat_jax.eval.visibility import seen_mask
 from artsplat_jax.infer.articulate import articulate_to
 from artsplat_jax.infer.reconstruction import Reconstruction
 from artsplat_jax.infer.rendering import render_gaussians
@@ -33,7 +36,7 @@ from artsplat_jax.infer.rendering import render_gaussians
 __all__ = ["EvalConfig", "gt_joints", "evaluate_reconstruction", "evaluate_split", "aggregate",
            "METRICS"]
 
-METRICS = ("cd_w", "cd_s", "cd_m", "ang", "pos", "psnr", "ssim")
+METRICS = ("cd_w", "cd_s", "cd_m", "ang", "pos", "psnr", "psnr_seen", "ssim")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -114,7 +117,7 @@ def evaluate_reconstruction(recon: Reconstruction, example: dict,
         ang_per_part=m.ang.tolist(), pos_per_part=m.pos.tolist(),
         warnings=[p.warning for p in recon.parts if p.warning])
     S = int(example["target_images"].shape[0])
-    ps, ss = [], []
+    ps, ss, pseen = [], [], []
     cd = {"cd_s": [], "cd_m": [], "cd_w": []}
     if gt_meshes is None and cfg.geometry and "object_dir" in example:
         from artsplat_jax.data.pipeline import gt_part_meshes
@@ -127,6 +130,10 @@ def evaluate_reconstruction(recon: Reconstruction, example: dict,
         r = render_gaussians(g, text, tK, recon.height, recon.width, eps2d=eps2d)
         ps += psnr(r["color"], example["target_images"][s]).tolist()
         ss += ssim(r["color"], example["target_images"][s]).tolist()
+        if "target_depth" in example:
+            seen = seen_mask(example["target_depth"][s], text, tK, example["depth"][s],
+                             example["extrinsics"][s], example["intrinsics"][s])
+            pseen += psnr_masked(r["color"], example["target_images"][s], seen).tolist()
         if not (cfg.geometry and gt_meshes is not None):
             continue
         cams = (np.concatenate([example["extrinsics"][s], text]),
@@ -148,7 +155,9 @@ def evaluate_reconstruction(recon: Reconstruction, example: dict,
             per.append(chamfer(src, gt_pts[k]))
         if per:
             cd["cd_m"].append(float(np.nanmean(per)))
+    seen_ok = [x for x in pseen if np.isfinite(x)]
     res.update(psnr=float(np.mean(ps)), ssim=float(np.mean(ss)),
+               psnr_seen=float(np.mean(seen_ok)) if seen_ok else float("nan"),
                psnr_per_view=[float(x) for x in ps])
     for k, v in cd.items():
         res[k] = float(np.nanmean(v)) if v else float("nan")

@@ -13,8 +13,9 @@ from pathlib import Path
 
 __all__ = ["PAPER_ROWS", "markdown_table", "write_report"]
 
-_COLS = ("cd_w", "cd_s", "cd_m", "ang", "pos", "psnr", "ssim")
-_HEAD = ("CD-w", "CD-s", "CD-m", "Ang_m", "Pos_m", "PSNR", "SSIM")
+_COLS = ("cd_w", "cd_s", "cd_m", "ang", "pos", "psnr", "psnr_seen", "ssim")
+_HEAD = ("CD-w", "CD-s", "CD-m", "Ang_m", "Pos_m", "PSNR", "PSNR seen", "SSIM")
+_PAPER_COLS = ("cd_w", "cd_s", "cd_m", "ang", "pos", "psnr", "ssim")   # the paper has no seen-PSNR
 
 # Table 1 of the paper (PartNet-Mobility, 8 input views): split -> method -> metrics.
 PAPER_ROWS = {
@@ -54,8 +55,9 @@ def markdown_table(aggregates: dict, label: str = "ours") -> str:
              "|---|---|" + "---|" * (len(_HEAD) + 2)]
     for split in ("single-joint", "multi-joint"):
         for name, vals in PAPER_ROWS[split].items():
+            row = dict(zip(_PAPER_COLS, vals))
             lines.append(f"| {split} | {name} | "
-                         + " | ".join(_fmt(v, c) for v, c in zip(vals, _COLS)) + " | – | – |")
+                         + " | ".join(_fmt(row.get(c), c) for c in _COLS) + " | – | – |")
         if split in aggregates:
             a = aggregates[split]
             t = a.get("time_reconstruct", float("nan"))
@@ -78,12 +80,13 @@ def write_report(out_dir, results: dict, label: str = "ours", meta: dict | None 
     md.append(markdown_table(results["aggregates"], label))
     md.append("\nOur CD is squared, in normalized units (camera-0 frame / r̄); Pos in normalized "
               "units. Paper rows use ScrewSplat's scene units: compare roughly.\n")
-    md.append("\n## Per object\n\n| object | #GT | #pred | Ang | Pos | CD-m | PSNR | SSIM | "
-              "warnings |\n|---|---|---|---|---|---|---|---|---|")
+    md.append("\n## Per object\n\n| object | #GT | #pred | Ang | Pos | CD-m | PSNR | PSNR seen | "
+              "SSIM | warnings |\n|---|---|---|---|---|---|---|---|---|---|")
     for r in results["objects"]:
         md.append(f"| {r['name']} | {r['n_gt']} | {r['n_pred']} | {_fmt(r['ang'], 'ang')} | "
                   f"{_fmt(r['pos'], 'pos')} | {_fmt(r.get('cd_m'), 'cd_m')} | "
-                  f"{_fmt(r['psnr'], 'psnr')} | {_fmt(r['ssim'], 'ssim')} | "
+                  f"{_fmt(r['psnr'], 'psnr')} | {_fmt(r.get('psnr_seen'), 'psnr')} | "
+                  f"{_fmt(r['ssim'], 'ssim')} | "
                   f"{len(r.get('warnings', []))} |")
     mpath = out_dir / "results.md"
     mpath.write_text("\n".join(md) + "\n")
