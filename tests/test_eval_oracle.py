@@ -141,3 +141,11 @@ def test_oracle_motion_and_part_count_on_20_objects(oracle_results):
                    "silhouettes, surfaces no input view sees); see benchmarks/RESULTS.md")
 def test_oracle_psnr_on_20_objects(oracle_results):
     assert oracle_results["aggregates"]["all"]["psnr"] >= 30.0
+
+
+@pytest.mark.slow
+def test_oracle_seen_pixel_psnr_on_20_objects(oracle_results):
+    # over the surface some input view sees, the oracle's renders must be close to exact
+    agg = oracle_results["aggregates"]["all"]
+    assert agg["psnr_seen"] >= 30.0
+    assert agg["psnr_seen"] > agg["psnr"]
