@@ -1,0 +1,77 @@
+"""The learning probes (configs/tiny_probe.py): each modification changes what it says and
+nothing else, a pose-first probe with the point-map loss trains through the real step (point
+head gradients, joint head left out), and benchmarks/probes.py tabulates validation curves."""
+
+import importlib.util
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from artsplat_jax import model as model_lib
+from artsplat_jax.train import loop
+from artsplat_jax.train import sharding as sh
+from train_helpers import ROOT, run_steps, smoke_config
+
+from configs import tiny_probe, tiny_stage1
+
+
+def test_modifications_change_only_their_part():
+  base = tiny_probe.get_config()
+  s1 = tiny_stage1.get_config()
+  assert base.loss.to_dict() == s1.loss.to_dict() and base.optim.lr == s1.optim.lr
+  assert loop.model_config(base) == loop.model_config(s1)
+  c = tiny_probe.get_config("points+pose_first+curriculum+half+patch7")
+  w = c.loss.weights
+  assert (w.pose, w.depth, w.points, w.joint, w.consist, w.smooth) == (3, 3, 3, 0, 0, 0)
+  assert c.data.max_joints == 1 and c.data.view_curriculum == (30.0, 1800)
+  assert c.data.downsample == 2 and c.data.height == 56
+  m = loop.model_config(c)
+  assert m.use_point_head and m.patch_size == 7 and m.embed_dim == 128
+  m = loop.model_config(tiny_probe.get_config("wide+deep+dino"))
+  assert (m.embed_dim, m.num_heads, m.depth, m.patch_embed) == (192, 6, 8, "dino")
+  assert m.intermediate_layer_idx == (1, 3, 5, 7) and m.dino_num_heads == 6
+  b2 = tiny_probe.get_config("batch2")
+  assert b2.data.batch_size * b2.train.eval_batches == base.data.batch_size * base.train.eval_batches
+  with pytest.raises(ValueError, match="unknown modifications"):
+    tiny_probe.get_config("points+pointz")
+
+
+def test_pose_first_points_probe_trains_the_point_head_not_the_joint_head():
+  c = smoke_config(**{"loss.weights.points": 3.0, "loss.weights.joint": 0.0,
+                      "loss.weights.consist": 0.0, "loss.weights.smooth": 0.0})
+  c.model.overrides["use_point_head"] = True
+  mesh = sh.make_mesh(1, 1, devices=jax.devices()[:1])
+  setup, state, ms = run_steps(c, mesh, 2)
+  assert "points" in ms[0] and "joint" not in ms[0] and np.isfinite(ms[-1]["total"])
+  groups = model_lib.param_groups(setup.initial_params, setup.model_cfg)
+  moved = {}
+  for g, a, b in zip(jax.tree.leaves(groups), jax.tree.leaves(setup.initial_params),
+                     jax.tree.leaves(jax.device_get(state.params))):
+    moved[g] = moved.get(g, False) or bool(np.any(a != b))
+  assert moved["point"] and moved["camera"] and moved["depth"]
+
+
+def _probes():
+  spec = importlib.util.spec_from_file_location("probes", ROOT / "benchmarks" / "probes.py")
+  mod = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(mod)
+  return mod
+
+
+def test_probe_table_reads_curves(tmp_path, capsys):
+  probes = _probes()
+  run = tmp_path / "p1"
+  run.mkdir()
+  recs = [dict(step=s, kind="train", time=100.0 + 2 * s, total=1.0) for s in range(5, 205, 5)]
+  recs.insert(10, dict(step=50, kind="train", time=5000.0, total=1.0))   # a resume: long gap
+  recs += [dict(step=100, kind="val", rot_err_deg=80.0, rot_err_identity_deg=100.0),
+           dict(step=200, kind="val", rot_err_deg=40.0, rot_err_identity_deg=100.0)]
+  (run / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in recs) + "\n{cut")
+  rows = probes.read_run(run)
+  assert [r["step"] for r in rows] == [100, 200]
+  assert rows[-1]["elapsed_s"] < 500          # the restart gap is not counted as training
+  probes.main([str(run)])
+  out = capsys.readouterr().out
+  assert "| p1 | 200 |" in out and "40.0" in out and "100.0" in out
