@@ -6,26 +6,90 @@
   artsplat data --out ROOT --test 20                 # = python -m artsplat_jax.data.build
   artsplat convert-weights --input vggt.safetensors --output CKPT
   artsplat demo --out OUT [--oracle]
-Each sub-command has --help.
+Each sub-command has --help. -q: only warnings, errors and results; -v: also library logs.
+reconstruct and demo refuse a non-empty --out unless --overwrite (which replaces only the files
+they write there).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import contextlib
+import io
+import os
+import shutil
 import sys
-import tempfile
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 __all__ = ["main", "build_parser"]
 
+_VERBOSITY = 0  # -1 quiet, 0 normal, 1 verbose (set by main from -q / -v)
+_DEMO_OUTPUTS = ("dataset", "demo_metrics.json")  # what demo writes beside export_all's outputs
+
 
 def _err(msg: str) -> int:
     print(f"artsplat: error: {msg}", file=sys.stderr)
     return 2
+
+
+def _say(*args) -> None:
+    """Console progress/info lines (silent with -q)."""
+    if _VERBOSITY >= 0:
+        print(*args, flush=True)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"artsplat: warning: {message}", file=sys.stderr, flush=True)
+
+
+def _check_out(path, overwrite: bool = False, owned=None) -> str | None:
+    """Refuse an output folder before any work. Returns an error message, or None when `path`
+    can be written: it is not a file, its nearest existing ancestor is a writable folder, and
+    (when `owned` is given) it is empty, or --overwrite was passed, in which case the entries
+    matching the glob patterns `owned` (what the command writes) are removed now, so no earlier
+    run's file is left beside the new ones."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        return f"--out {out} exists and is a file, not a folder; give a folder path"
+    anc = out
+    while not anc.exists():
+        anc = anc.parent
+    if not anc.is_dir():
+        return f"--out {out}: {anc} is a file, not a folder"
+    if not os.access(anc, os.W_OK):
+        return f"--out {out}: {anc} is not writable"
+    if owned is None or not out.is_dir() or not any(out.iterdir()):
+        return None
+    if not overwrite:
+        return (f"--out {out} is not empty; choose an empty or new folder, or pass --overwrite "
+                "to replace this command's outputs there (other files are left alone)")
+    removed = 0
+    for pattern in owned:
+        for entry in sorted(out.glob(pattern)):
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry)
+            else:
+                entry.unlink()
+            removed += 1
+    if removed:
+        _say(f"--overwrite: removed {removed} earlier output(s) from {out}")
+    return None
+
+
+def _count_outputs(out, owned) -> tuple[int, str]:
+    """(number of files, short listing) of the outputs matching `owned` in `out`."""
+    out = Path(out)
+    total, parts = 0, []
+    for pattern in owned:
+        for entry in sorted(out.glob(pattern)):
+            n = sum(1 for f in entry.rglob("*") if f.is_file()) if entry.is_dir() else 1
+            total += n
+            parts.append(f"{entry.name}/ ({n} files)" if entry.is_dir() else entry.name)
+    return total, ", ".join(parts)
 
 
 def _post_config(args):
@@ -35,15 +99,20 @@ def _post_config(args):
 
 
 def _print_parts(recon) -> None:
+    from artsplat_jax.infer.export import motion_note
+
     if recon.message:
-        print(recon.message)
+        _say(recon.message)
     for p in recon.parts:
-        vals = ", ".join("nan" if not np.isfinite(v) else f"{v:.4g}" for v in p.values)
+        vals = ", ".join("unseen" if not np.isfinite(v) else f"{v:.4g}" for v in p.values)
         unit = "rad" if p.joint_type == 1 else "norm. units"
-        print(f"  part {p.index}: {p.type_name:9s} axis {np.round(p.axis, 3).tolist()} "
-              f"values [{vals}] {unit}, confidence {p.confidence:.2f}, {p.support} Gaussians")
+        _say(f"  part {p.index}: {p.type_name:9s} axis {np.round(p.axis, 3).tolist()} "
+             f"values [{vals}] {unit}, confidence {p.confidence:.2f}, {p.support} Gaussians")
         if p.warning:
-            print(f"    WARNING: {p.warning}")
+            print(f"    WARNING: {p.warning}", flush=True)
+    note = motion_note(recon)
+    if note:
+        print(f"NOTE: {note}", flush=True)
 
 
 def cmd_reconstruct(args) -> int:
@@ -51,31 +120,40 @@ def cmd_reconstruct(args) -> int:
 
     from artsplat_jax.infer import export, images as img_io, predict
 
-    steps = tqdm(total=4, desc="reconstruct", unit="step", disable=args.no_progress)
-    model = predict.load_model(args.checkpoint)
+    # Everything cheap first (arguments, output folder, checkpoint config, images), so a bad
+    # input is refused before the seconds-long model load.
+    if args.images and not args.states:
+        return _err("--images needs --states (one state label per image)")
+    if not args.images and not args.input:
+        return _err("give an input folder (one sub-folder per state) or --images/--states")
+    if args.size is not None and (args.size <= 0 or args.size % 14):
+        return _err(f"--size must be a positive multiple of 14, got {args.size}")
+    bad = _check_out(args.out, args.overwrite, export.EXPORT_OUTPUTS)
+    if bad:
+        return _err(bad)
+    cfg = predict.read_config(args.checkpoint)
     # The paper runs at 448 (VGGT-1B's pos-embed table is stored for 518); small models at the
     # size they were built for.
-    size = args.size or min(448, int(model.cfg.img_size))
-    steps.update(1)
+    size = args.size or predict.model_resolution(cfg)
+    steps = tqdm(total=4, desc="reconstruct", unit="step", disable=args.no_progress)
     if args.images:
-        if not args.states:
-            return _err("--images needs --states (one state label per image)")
         images, files = img_io.load_labelled_images(args.images, args.states, size)
     else:
-        if not args.input:
-            return _err("give an input folder (one sub-folder per state) or --images/--states")
         images, files = img_io.load_state_folders(args.input, size)
+    predict.check_images(images, cfg, warn_small=False)  # predict() warns later
+    steps.update(1)
+    model = predict.load_model(args.checkpoint)
     steps.update(1)
     recon, _ = predict.reconstruct_images(model, images, _post_config(args))
     steps.update(1)
-    written = export.export_all(args.out, recon, images=images, files=files,
-                                gifs=not args.no_gifs)
+    export.export_all(args.out, recon, images=images, files=files, gifs=not args.no_gifs)
     steps.update(1)
     steps.close()
-    print(f"{recon.num_gaussians} Gaussians, {len(recon.parts)} moving part(s); "
-          f"post-processing {recon.timings['total']:.2f} s, forward {recon.timings['forward']:.2f} s")
+    _say(f"{recon.num_gaussians} Gaussians, {len(recon.parts)} moving part(s); post-processing "
+         f"{recon.timings['total']:.2f} s, forward {recon.timings['forward']:.2f} s")
     _print_parts(recon)
-    print(f"wrote {len(written)} outputs to {args.out} (joints.json, cameras.json, PLYs, URDF, ...)")
+    n, listing = _count_outputs(args.out, export.EXPORT_OUTPUTS)
+    print(f"wrote {n} files to {args.out}: {listing}")
     return 0
 
 
@@ -99,6 +177,9 @@ def cmd_evaluate(args) -> int:
     from artsplat_jax.eval.protocol import EvalConfig, evaluate_split
     from artsplat_jax.eval.report import markdown_table, write_report
 
+    bad = _check_out(args.out)
+    if bad:
+        return _err(bad)
     names = store.read_manifest(args.data)["splits"].get(args.split, [])
     if not names:
         return _err(f"dataset {args.data} has no objects in split {args.split!r}")
@@ -120,8 +201,15 @@ def cmd_demo(args) -> int:
     from artsplat_jax.data import build
     from artsplat_jax.data.pipeline import load_eval_example
     from artsplat_jax.eval.protocol import evaluate_reconstruction, EvalConfig
+    from artsplat_jax import io_json
     from artsplat_jax.infer import export, predict
 
+    if args.size <= 0 or args.size % 14:
+        return _err(f"--size must be a positive multiple of 14, got {args.size}")
+    owned = export.EXPORT_OUTPUTS + _DEMO_OUTPUTS
+    bad = _check_out(args.out, args.overwrite, owned)
+    if bad:
+        return _err(bad)
     post = _post_config(args)
     if args.oracle:
         fn = _oracle_fn()
@@ -132,43 +220,70 @@ def cmd_demo(args) -> int:
             return _err(f"{e}\n  (try: artsplat demo --oracle)")
     out = Path(args.out)
     root = out / "dataset"
-    print(f"generating a procedural {args.category} (seed {args.seed}) and rendering 2 states x "
-          f"(4 input + 12 target) views at {args.size}^2 ...")
+    _say(f"generating a procedural {args.category} (seed {args.seed}) and rendering 2 states x "
+         f"(4 input + 12 target) views at {args.size}^2 ...")
     argv = ["--out", str(root), "--test", "1", "--categories", args.category, "--seed",
             str(args.seed), "--size", str(args.size), "--workers", "1"]
     if args.no_progress:
         argv.append("--no-progress")
-    if build.main(argv) != 0:
+    quiet = contextlib.redirect_stdout(io.StringIO()) if _VERBOSITY < 0 else \
+        contextlib.nullcontext()
+    with quiet:
+        failed = build.main(argv)
+    if failed != 0:
         return _err(f"building the demo object failed (see {root}/errors.json)")
     ex = load_eval_example(root, 0)
     t0 = time.perf_counter()
     recon, eps2d = fn(ex)
     t_rec = time.perf_counter() - t0
-    print(f"reconstructed {recon.num_gaussians} Gaussians in {t_rec:.2f} s "
-          f"({'oracle' if args.oracle else 'model'})")
+    _say(f"reconstructed {recon.num_gaussians} Gaussians in {t_rec:.2f} s "
+         f"({'oracle' if args.oracle else 'model'})")
     _print_parts(recon)
     export.export_all(out, recon, images=ex["images"], rbar=float(ex["rbar"]),
                       gifs=not args.no_gifs)
     res = evaluate_reconstruction(recon, ex, EvalConfig(geometry=False), eps2d=eps2d)
+    # Pos is defined for revolute GT joints only: the others print n/a (null in the JSON).
+    ang = ", ".join(f"{a:.3g}" for a in res["ang_per_part"])
+    pos = ", ".join("n/a" if p is None else f"{p:.4g}" for p in res["pos_per_part"])
     print(f"joint errors vs ground truth: {res['n_pred']} parts found of {res['n_gt']}; "
-          f"Ang per GT part {np.round(res['ang_per_part'], 3).tolist()} deg, "
-          f"Pos {np.round(res['pos_per_part'], 4).tolist()} (normalized units)")
+          f"Ang per GT part [{ang}] deg, Pos [{pos}] (normalized units; n/a: prismatic)")
     print(f"target-view PSNR {res['psnr']:.2f} dB, SSIM {res['ssim']:.3f}")
-    (out / "demo_metrics.json").write_text(json.dumps(res, indent=1, default=float))
-    print(f"outputs in {out}")
+    io_json.write(out / "demo_metrics.json", res)
+    n, listing = _count_outputs(out, owned)
+    print(f"wrote {n} files to {out}: {listing}")
     return 0
 
 
+def _add_verbosity(p, default):
+    # Accepted before and after the sub-command; sub-parsers use SUPPRESS so they do not reset
+    # what the main parser read.
+    p.add_argument("-v", "--verbose", action="count", default=default,
+                   help="more output: also the libraries' INFO logs (orbax, absl)")
+    p.add_argument("-q", "--quiet", action="count", default=default,
+                   help="less output: no progress bars or info lines, only warnings, errors "
+                   "and results")
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from artsplat_jax import __version__
+
     p = argparse.ArgumentParser(prog="artsplat", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog=__doc__.split("\n\n", 1)[1])
+    p.add_argument("--version", action="version", version=f"artsplat {__version__}")
+    _add_verbosity(p, 0)
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
     def common(sp):
         sp.add_argument("--voxel-size", type=float, default=0.003,
                         help="merge voxel in normalized units (<= 0: no merge; default 0.003)")
         sp.add_argument("--no-progress", action="store_true", help="no progress bars")
+        _add_verbosity(sp, argparse.SUPPRESS)
+
+    def overwrite(sp):
+        sp.add_argument("--overwrite", action="store_true",
+                        help="--out may be non-empty: this command's earlier outputs there are "
+                        "removed first (other files stay)")
 
     r = sub.add_parser("reconstruct", help="images of >= 2 states -> articulated Gaussians + exports",
                        description="Reconstruct an articulated object from images of >= 2 "
@@ -181,7 +296,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--checkpoint", default=None, help="checkpoint folder (default: bundled tiny)")
     r.add_argument("--size", type=int, default=None, help="input width, a multiple of 14 (default: 448, or the model's "
                    "img_size if smaller)")
-    r.add_argument("--no-gifs", action="store_true", help="skip the sweep/orbit GIFs")
+    r.add_argument("--no-gifs", action="store_true", help="skip the sweep/orbit GIFs and MP4s")
+    overwrite(r)
     common(r)
     r.set_defaults(fn=cmd_reconstruct)
 
@@ -211,7 +327,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--size", type=int, default=112, help="image size (multiple of 14)")
     d.add_argument("--oracle", action="store_true", help="use GT instead of the model")
     d.add_argument("--checkpoint", default=None, help="checkpoint folder (default: bundled tiny)")
-    d.add_argument("--no-gifs", action="store_true")
+    d.add_argument("--no-gifs", action="store_true", help="skip the sweep/orbit GIFs and MP4s")
+    overwrite(d)
     common(d)
     d.set_defaults(fn=cmd_demo)
 
@@ -221,26 +338,47 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _set_verbosity(level: int) -> None:
+    """-q / -v: our console lines (`_say`), and absl's log level (orbax logs every checkpoint
+    read at INFO through absl)."""
+    global _VERBOSITY
+    _VERBOSITY = max(-1, min(1, level))
+    from absl import logging as absl_logging
+
+    absl_logging.set_verbosity(absl_logging.INFO if _VERBOSITY > 0 else absl_logging.WARNING)
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    # Delegated commands parse their own arguments (and --help).
-    if argv and argv[0] == "data":
-        from artsplat_jax.data import build
+    # -v / -q before a delegated command; those parse their own arguments (and --help).
+    level = 0
+    while argv and argv[0] in ("-v", "--verbose", "-q", "--quiet"):
+        level += 1 if argv.pop(0) in ("-v", "--verbose") else -1
+    if argv and argv[0] in ("data", "convert-weights"):
+        _set_verbosity(level)
+        if argv[0] == "data":
+            from artsplat_jax.data import build
 
-        return int(build.main(argv[1:]) or 0)
-    if argv and argv[0] == "convert-weights":
+            rest = argv[1:] + (["--no-progress"] if level < 0 and "--no-progress" not in argv
+                               else [])
+            return int(build.main(rest) or 0)
         from artsplat_jax.model import weights
 
         return int(weights.main(argv[1:]) or 0)
     parser = build_parser()
     args = parser.parse_args(argv)
+    _set_verbosity(level + args.verbose - args.quiet)
+    if _VERBOSITY < 0 and hasattr(args, "no_progress"):
+        args.no_progress = True
     if not getattr(args, "fn", None):
         parser.print_help()
         return 1
-    try:
-        return int(args.fn(args) or 0)
-    except (ValueError, FileNotFoundError) as e:
-        return _err(str(e))
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning  # one clean line instead of file:line: UserWarning
+        try:
+            return int(args.fn(args) or 0)
+        except (ValueError, FileNotFoundError) as e:
+            return _err(str(e))
 
 
 if __name__ == "__main__":

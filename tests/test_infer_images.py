@@ -54,3 +54,17 @@ def test_labelled_images_need_two_states(tmp_path):
         load_labelled_images([p, p], ["a", "a"], size=28)
     images, _ = load_labelled_images([p, p, p, p], [0, 1, 0, 1], size=28)
     assert images.shape == (2, 2, 28, 28, 3)
+
+
+def test_upscaled_tiny_images_warn_naming_them():
+    from artsplat_jax.infer import images as img_io
+
+    tiny = [[np.full((8, 8, 3), 0.5, np.float32)] * 2 for _ in range(2)]
+    names = [["a/0.png", "a/1.png"], ["b/0.png", "b/1.png"]]
+    with pytest.warns(UserWarning, match=r"4 of 4 input images .* 112 px .* a/0.png \(8x8\)"):
+        out = img_io.stack_states(tiny, 112, names)
+    assert out.shape == (2, 2, 112, 112, 3)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        img_io.stack_states([[np.full((60, 60, 3), 0.5, np.float32)]] * 2, 112)  # 1.9x: quiet

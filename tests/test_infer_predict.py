@@ -61,3 +61,30 @@ def test_padded_jitted_activation_matches_the_model_activation():
     for k in ref:
         assert got[k].shape == np.asarray(ref[k]).shape
         np.testing.assert_allclose(got[k], np.asarray(ref[k]), rtol=1e-5, atol=1e-6)
+
+
+def test_images_must_be_floats_in_unit_range(tiny):
+    cfg, _, path = tiny
+    m = P.load_model(path)
+    rng = np.random.default_rng(0)
+    u8 = rng.integers(0, 256, (2, 2, 56, 56, 3), dtype=np.uint8)
+    with pytest.raises(ValueError, match="dtype uint8.*divide by 255"):
+        P.predict(m, u8)
+    with pytest.raises(ValueError, match=r"\[0, 1\].*divide by 255"):
+        P.predict(m, u8.astype(np.float32))
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        P.check_images(rng.uniform(-1, 1, (2, 2, 56, 56, 3)).astype(np.float32), cfg)
+    ok = rng.uniform(size=(2, 2, 56, 56, 3)).astype(np.float32)
+    assert P.check_images(ok, cfg).dtype == np.float32
+    assert P.check_images(list(ok), cfg).shape == ok.shape  # per-state sequence
+
+
+def test_much_smaller_images_warn(tiny):
+    cfg, _, _ = tiny                               # img_size 56
+    small = np.full((2, 2, 14, 14, 3), 0.5, np.float32)
+    with pytest.warns(UserWarning, match="14x14 px, much smaller than the model's 56"):
+        P.check_images(small, cfg)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        P.check_images(np.full((2, 2, 28, 28, 3), 0.5, np.float32), cfg)  # half: no warning

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from artsplat_jax import io_json
 from artsplat_jax.data import antialias, cameras, render, states, store
 from artsplat_jax.data.assets import load_object
 from artsplat_jax.data.procedural import CATEGORIES, generate_object
@@ -209,6 +210,11 @@ def parse_args(argv=None):
                  help="comma list: build only these splits of the object list (names, seeds "
                       "and cameras stay those of the full --train/--val/--test list)")
   a = p.parse_args(argv)
+  anc = a.out
+  while not anc.exists() and anc != anc.parent:
+    anc = anc.parent
+  if anc.exists() and not anc.is_dir():  # checked before any work (mkdir would fail later)
+    p.error(f"--out {a.out}: {anc} is a file, not a folder; give a folder path")
   if a.size <= 0:
     p.error(f"--size must be positive, got {a.size}")
   if a.size % 14:
@@ -258,13 +264,13 @@ def main(argv=None) -> int:
       for res in pool.imap_unordered(build_object, todo):
         record(res)
         if bar.n % 20 == 0:  # partial results are usable while the build runs
-          ep.write_text(json.dumps(errors, indent=1))
+          io_json.write(ep, errors)
           _write_manifest(root, jobs, args)
   bar.close()
-  ep.write_text(json.dumps(errors, indent=1))
+  io_json.write(ep, errors)
   manifest = _write_manifest(root, jobs, args)
   print(f"[build] done: " + ", ".join(f"{k} {len(v)}" for k, v in manifest["splits"].items())
-        + f"; {len(errors)} failed (see {ep})", flush=True)
+        + (f"; {len(errors)} failed (see {ep})" if errors else "; none failed"), flush=True)
   return len(errors)
 
 

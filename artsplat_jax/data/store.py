@@ -34,6 +34,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from artsplat_jax import io_json
+
 VERSION = 1
 _Q = 65534
 
@@ -184,7 +186,7 @@ class ObjectWriter:
     np.save(self.tmp / "index.npy", self.index)
     np.savez(self.tmp / "cameras.npz", extrinsics=self.extrinsics, intrinsics=self.intrinsics,
              depth_range=self.zrange)
-    (self.tmp / "meta.json").write_text(json.dumps(self.meta, indent=1))
+    (self.tmp / "meta.json").write_text(io_json.dumps(self.meta, indent=1))
     if self.final.exists():
       shutil.rmtree(self.final)
     os.replace(self.tmp, self.final)
@@ -295,5 +297,5 @@ def read_manifest(root) -> dict:
 def write_manifest(root, manifest: dict):
   p = Path(root) / "manifest.json"
   tmp = p.with_suffix(".json.tmp")
-  tmp.write_text(json.dumps(manifest, indent=1))
+  tmp.write_text(io_json.dumps(manifest, indent=1))
   os.replace(tmp, p)

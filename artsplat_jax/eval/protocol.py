@@ -111,7 +111,10 @@ def evaluate_reconstruction(recon: Reconstruction, example: dict,
         unmatched_gt=len(m.unmatched_gt), unmatched_pred=len(m.unmatched_pred),
         ang=float(np.mean(m.ang)) if gts else float("nan"),
         pos=float(np.mean(m.pos[rev])) if rev else float("nan"),
-        ang_per_part=m.ang.tolist(), pos_per_part=m.pos.tolist(),
+        # Pos is defined for revolute GT joints only: None (JSON null) for the others, so it
+        # is not mistaken for a perfect 0.
+        ang_per_part=m.ang.tolist(),
+        pos_per_part=[float(m.pos[i]) if i in rev else None for i in range(len(gts))],
         warnings=[p.warning for p in recon.parts if p.warning])
     S = int(example["target_images"].shape[0])
     ps, ss = [], []

@@ -7,9 +7,10 @@ the paper follows ScrewSplat's scaled scene units, so compare the paper rows onl
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
+
+from artsplat_jax import io_json
 
 __all__ = ["PAPER_ROWS", "markdown_table", "write_report"]
 
@@ -71,7 +72,7 @@ def write_report(out_dir, results: dict, label: str = "ours", meta: dict | None 
     out_dir.mkdir(parents=True, exist_ok=True)
     payload = dict(meta or {}, label=label, **results)
     jpath = out_dir / "results.json"
-    jpath.write_text(json.dumps(payload, indent=1, default=float))
+    io_json.write(jpath, payload)
     md = [f"# Evaluation: {label}\n"]
     if meta:
         md += [f"- {k}: {v}" for k, v in meta.items()] + [""]

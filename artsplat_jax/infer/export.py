@@ -1,5 +1,5 @@
-"""Exports of a Reconstruction: 3DGS PLY, joints.json, cameras.json, URDF (+ meshes), GIF sweeps
-and orbits, axis-overlay PNGs.
+"""Exports of a Reconstruction: 3DGS PLY, joints.json, cameras.json, URDF (+ meshes), GIF and
+MP4 sweeps and orbits, axis-overlay PNGs. JSON files are strict JSON (`io_json`: null, never NaN).
 
 Frames and units: everything is in the canonical frame of the first input camera (OpenCV axes:
 x right, y down, z forward; world-to-camera extrinsics), lengths in normalized units (divided by
@@ -8,7 +8,6 @@ r̄, the mean distance of the foreground from that camera), angles in radians.
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
@@ -16,14 +15,21 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 from plyfile import PlyData, PlyElement
 
-from artsplat_jax.infer.articulate import articulate_to
+from artsplat_jax import io_json
+from artsplat_jax.infer.articulate import _filled_values, articulate_to, part_targets
 from artsplat_jax.infer.reconstruction import Reconstruction
 
 __all__ = [
     "write_ply", "read_ply", "joints_dict", "write_joints_json", "cameras_dict",
-    "write_cameras_json", "part_meshes", "write_urdf", "write_sweep_gif", "write_orbit_gif",
-    "write_axis_overlays", "orbit_cameras", "export_all",
+    "write_cameras_json", "part_meshes", "write_urdf", "write_animation", "sweep_targets",
+    "unobserved_motion", "motion_note", "write_sweep", "write_orbit", "write_sweep_gif",
+    "write_orbit_gif", "write_axis_overlays", "orbit_cameras", "export_all", "EXPORT_OUTPUTS",
 ]
+
+# What `export_all` writes into its folder (glob patterns; folders count as a whole). The CLI's
+# --overwrite removes exactly these before writing, and counts them after.
+EXPORT_OUTPUTS = ("gaussians_state*.ply", "joints.json", "cameras.json", "urdf", "sweep.gif",
+                  "sweep.mp4", "orbit.gif", "orbit.mp4", "axes", "reconstruction.npz")
 
 _PLY_SH_DEGREE = 3  # the INRIA layout stores degree <= 3 (16 coefficients per channel)
 
@@ -104,8 +110,34 @@ def _floats(a):
     return [float(x) if np.isfinite(x) else None for x in np.asarray(a, np.float64).reshape(-1)]
 
 
+def unobserved_motion(recon: Reconstruction, tol: float = 1e-6) -> list:
+    """Indices of the parts whose value is the same at every input state as far as observed
+    (a part seen in one state only, or not moving): the input states show no motion for them,
+    so their per-state PLYs coincide and a sweep between the states would not move them."""
+    vals = _filled_values(recon)
+    return [p.index for p, v in zip(recon.parts, vals) if float(np.ptp(v)) <= tol]
+
+
+def motion_note(recon: Reconstruction) -> str | None:
+    """What the exports do about parts without observed motion (None if every part moved)."""
+    still = unobserved_motion(recon)
+    if not still:
+        return None
+    sweep = ("the sweep moves {} over the estimated range instead, from closed to the observed "
+             "value (the URDF limits)")
+    if len(still) == len(recon.parts):
+        return ("no part moved between the input states as observed (each was seen in one input "
+                "state only, or kept its value): gaussians_state*.ply are therefore identical, and "
+                + sweep.format("each part"))
+    many = len(still) > 1
+    return (f"part{'s' if many else ''} {', '.join(map(str, still))}: no motion between the input "
+            "states observed (seen in one input state only, or kept the same value): "
+            + sweep.format("them" if many else "it"))
+
+
 def joints_dict(recon: Reconstruction, rbar: float | None = None) -> dict:
-    """The joints.json content (see docs/formats.md)."""
+    """The joints.json content (see docs/formats.md). `message` joins the reconstruction's own
+    message and `motion_note`."""
     parts = []
     for p in recon.parts:
         parts.append(dict(
@@ -117,14 +149,12 @@ def joints_dict(recon: Reconstruction, rbar: float | None = None) -> dict:
                          for k, v in p.diagnostics.items()}))
     return dict(format="artsplat-joints/1", frame=_FRAME, num_states=recon.num_states,
                 rbar=None if rbar is None else float(rbar), static=not recon.parts,
-                message=recon.message, parts=parts)
+                message=" ".join(m for m in (recon.message, motion_note(recon)) if m) or None,
+                parts=parts)
 
 
 def write_joints_json(path, recon: Reconstruction, rbar: float | None = None) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(joints_dict(recon, rbar), indent=2))
-    return path
+    return io_json.write(path, joints_dict(recon, rbar), indent=2)
 
 
 def cameras_dict(recon: Reconstruction, files=None) -> dict:
@@ -146,10 +176,7 @@ def cameras_dict(recon: Reconstruction, files=None) -> dict:
 
 
 def write_cameras_json(path, recon: Reconstruction, files=None) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(cameras_dict(recon, files), indent=2))
-    return path
+    return io_json.write(path, cameras_dict(recon, files), indent=2)
 
 
 # ----------------------------------------------------------------------------- URDF
@@ -273,36 +300,90 @@ def orbit_cameras(recon: Reconstruction, n: int = 24, elevation_deg: float = 20.
     return np.stack(exts).astype(np.float32), np.tile(recon.intrinsics[0, 0], (n, 1, 1))
 
 
-def write_sweep_gif(path, recon: Reconstruction, ts=None, view=(0, 0), fps: int = 10) -> Path:
-    """GIF of an articulation sweep t in `ts` (default -0.25..1.25) seen from input camera
-    `view` = (state, view)."""
+def write_animation(path, frames, fps: int = 10) -> Path:
+    """Write uint8 frames [H, W, 3] as an animation chosen by `path`'s suffix: `.gif` (looping,
+    1/fps s per frame) or `.mp4` (H.264, yuv420p, via the ffmpeg binary of imageio-ffmpeg)."""
     import imageio.v2 as imageio
 
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    frames = [np.asarray(f, np.uint8) for f in frames]
+    if path.suffix.lower() == ".gif":
+        # imageio's pillow GIF writer reads `duration` in milliseconds per frame.
+        imageio.mimsave(str(path), frames, duration=1000.0 / fps, loop=0)
+    elif path.suffix.lower() == ".mp4":
+        h, w = frames[0].shape[:2]
+        if h % 2 or w % 2:  # yuv420p needs even sizes: pad with the edge pixels
+            frames = [np.pad(f, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge") for f in frames]
+        import warnings
+
+        with warnings.catch_warnings():
+            # JAX warns on any fork; imageio-ffmpeg's subprocess execs ffmpeg right after it.
+            warnings.filterwarnings("ignore", "os.fork", RuntimeWarning)
+            imageio.mimsave(str(path), frames, fps=fps, codec="libx264", pixelformat="yuv420p",
+                            macro_block_size=1, quality=8)
+    else:
+        raise ValueError(f"write_animation: {path}: suffix must be .gif or .mp4")
+    return path
+
+
+def sweep_targets(recon: Reconstruction, ts) -> list:
+    """Per-part absolute targets [P] for each sweep parameter t.
+
+    Parts that moved between the input states interpolate/extrapolate their observed values
+    (t = 0 state 0, t = 1 state 1, as `articulate_to`); parts without observed motion
+    (`unobserved_motion`) move over their estimated range instead, the URDF limits
+    lo + clip(t, 0, 1) (hi - lo), so the sweep shows every part.
+    """
+    still = set(unobserved_motion(recon))
+    out = []
+    for t in ts:
+        tgt = part_targets(recon, float(t))
+        for i, p in enumerate(recon.parts):
+            if p.index in still:
+                lo, hi = _limits(p)
+                tgt[i] = lo + float(np.clip(t, 0.0, 1.0)) * (hi - lo)
+        out.append(tgt)
+    return out
+
+
+def write_sweep(stem, recon: Reconstruction, ts=None, view=(0, 0), fps: int = 10,
+                formats=("gif", "mp4")) -> list:
+    """An articulation sweep t in `ts` (default -0.25..1.25, ping-pong) seen from input camera
+    `view` = (state, view), written as `stem`.gif / .mp4 (`formats`). Parts without observed
+    motion sweep over their estimated range (`sweep_targets`). Returns the paths."""
     from artsplat_jax.infer.rendering import render_state
 
     ts = np.linspace(-0.25, 1.25, 16) if ts is None else ts
     s, v = view
-    frames = [_to_uint8(render_state(recon, float(t), recon.extrinsics[s, v][None],
-                                     recon.intrinsics[s, v][None])["color"][0]) for t in ts]
+    frames = [_to_uint8(render_state(recon, tgt, recon.extrinsics[s, v][None],
+                                     recon.intrinsics[s, v][None])["color"][0])
+              for tgt in sweep_targets(recon, ts)]
     frames += frames[-2:0:-1]  # ping-pong without repeating the end frames
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    imageio.mimsave(str(path), frames, duration=1.0 / fps, loop=0)
-    return path
+    stem = Path(stem)
+    return [write_animation(stem.with_suffix(f".{f}"), frames, fps) for f in formats]
 
 
-def write_orbit_gif(path, recon: Reconstruction, target=0.0, n: int = 24, fps: int = 10) -> Path:
-    """GIF of an orbit around the object at articulation `target`."""
-    import imageio.v2 as imageio
-
+def write_orbit(stem, recon: Reconstruction, target=0.0, n: int = 24, fps: int = 10,
+                formats=("gif", "mp4")) -> list:
+    """An orbit around the object at articulation `target`, as `stem`.gif / .mp4."""
     from artsplat_jax.infer.rendering import render_state
 
     exts, Ks = orbit_cameras(recon, n)
     colors = render_state(recon, target, exts, Ks)["color"]
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    imageio.mimsave(str(path), [_to_uint8(c) for c in colors], duration=1.0 / fps, loop=0)
-    return path
+    frames = [_to_uint8(c) for c in colors]
+    stem = Path(stem)
+    return [write_animation(stem.with_suffix(f".{f}"), frames, fps) for f in formats]
+
+
+def write_sweep_gif(path, recon: Reconstruction, ts=None, view=(0, 0), fps: int = 10) -> Path:
+    """GIF of an articulation sweep (`write_sweep` with formats=("gif",))."""
+    return write_sweep(Path(path).with_suffix(""), recon, ts, view, fps, ("gif",))[0]
+
+
+def write_orbit_gif(path, recon: Reconstruction, target=0.0, n: int = 24, fps: int = 10) -> Path:
+    """GIF of an orbit around the object at articulation `target`."""
+    return write_orbit(Path(path).with_suffix(""), recon, target, n, fps, ("gif",))[0]
 
 
 _PART_COLORS = [(230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30, 180),
@@ -361,7 +442,8 @@ def write_axis_overlays(out_dir, recon: Reconstruction, images) -> list:
 def export_all(out_dir, recon: Reconstruction, images=None, files=None, rbar=None,
                gifs: bool = True) -> dict:
     """Everything into out_dir: gaussians_state{s}.ply per input state, joints.json,
-    cameras.json, URDF + meshes, sweep/orbit GIFs and axis PNGs (if images given)."""
+    cameras.json, URDF + meshes, sweep/orbit GIFs and MP4s (`gifs`) and axis PNGs (if images
+    given). See EXPORT_OUTPUTS for the names."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = {}
@@ -372,8 +454,8 @@ def export_all(out_dir, recon: Reconstruction, images=None, files=None, rbar=Non
     written["cameras"] = write_cameras_json(out_dir / "cameras.json", recon, files)
     written["urdf"] = write_urdf(out_dir / "urdf", recon)
     if gifs:
-        written["sweep"] = write_sweep_gif(out_dir / "sweep.gif", recon)
-        written["orbit"] = write_orbit_gif(out_dir / "orbit.gif", recon)
+        written["sweep"] = write_sweep(out_dir / "sweep", recon)
+        written["orbit"] = write_orbit(out_dir / "orbit", recon)
     if images is not None:
         written["axes"] = write_axis_overlays(out_dir / "axes", recon, images)
     return {k: (str(v) if isinstance(v, os.PathLike) else [str(x) for x in v])

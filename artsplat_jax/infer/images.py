@@ -4,10 +4,13 @@ VGGT's "crop" preprocessing (its demo loader), generalised to a target width `si
 width `size` (bicubic), height round(h * size / w / 14) * 14, centre-crop the height to `size` if
 it is taller. RGBA is composited on white. Images of different aspect ratios are padded with
 white to the tallest height (as VGGT's loader does), so a batch always has one shape.
+Images that must be upscaled more than `MAX_UPSCALE` times get a warning (the model then sees
+interpolated pixels, not detail).
 """
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +21,7 @@ __all__ = ["IMAGE_SUFFIXES", "load_image", "vggt_resize_crop", "load_state_folde
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".webp", ".tif", ".tiff")
 PATCH = 14
+MAX_UPSCALE = 2.0  # warn above this resize factor
 
 
 def load_image(path) -> np.ndarray:
@@ -73,14 +77,34 @@ def _pad_white(imgs: list) -> np.ndarray:
     return np.stack(out)
 
 
-def stack_states(per_state: list, size: int) -> np.ndarray:
-    """[[img, ...] per state] -> [S, V, H, W, 3] after `vggt_resize_crop` (checks S, V)."""
+def _warn_upscaled(per_state: list, size: int, names=None) -> None:
+    """One warning naming the images whose width is upscaled more than MAX_UPSCALE times."""
+    small = []
+    for si, imgs in enumerate(per_state):
+        for vi, x in enumerate(imgs):
+            if size / x.shape[1] > MAX_UPSCALE:
+                name = str(names[si][vi]) if names is not None else f"state {si} view {vi}"
+                small.append(f"{name} ({x.shape[1]}x{x.shape[0]})")
+    if small:
+        n = sum(len(v) for v in per_state)
+        warnings.warn(f"{len(small)} of {n} input images are much smaller than the model's "
+                      f"{size} px and are upscaled more than {MAX_UPSCALE:g}x: "
+                      f"{', '.join(small[:3])}{', ...' if len(small) > 3 else ''}; expect a "
+                      f"blurry, unreliable reconstruction (give images at least "
+                      f"{int(np.ceil(size / MAX_UPSCALE))} px wide)", stacklevel=3)
+
+
+def stack_states(per_state: list, size: int, names=None) -> np.ndarray:
+    """[[img, ...] per state] -> [S, V, H, W, 3] after `vggt_resize_crop` (checks S, V).
+
+    names: optional [[file name, ...] per state], for the warning about small images."""
     if len(per_state) < 2:
         raise ValueError(f"reconstruct needs images of at least 2 articulation states, got "
                          f"{len(per_state)}")
     views = [len(v) for v in per_state]
     if len(set(views)) != 1 or views[0] == 0:
         raise ValueError(f"every state needs the same (non-zero) number of views, got {views}")
+    _warn_upscaled(per_state, size, names)
     flat = [vggt_resize_crop(x, size) for v in per_state for x in v]
     arr = _pad_white(flat)
     return arr.reshape((len(per_state), views[0]) + arr.shape[1:])
@@ -107,7 +131,7 @@ def load_state_folders(folder, size: int = 448):
         if not f:
             raise ValueError(f"input {s}: no images ({', '.join(IMAGE_SUFFIXES)})")
     imgs = [[load_image(p) for p in f] for f in files]
-    return stack_states(imgs, size), files
+    return stack_states(imgs, size, files), files
 
 
 def load_labelled_images(paths, states, size: int = 448):
@@ -121,4 +145,4 @@ def load_labelled_images(paths, states, size: int = 448):
     order = list(dict.fromkeys(states))
     files = [[p for p, s in zip(paths, states) if s == lab] for lab in order]
     imgs = [[load_image(p) for p in f] for f in files]
-    return stack_states(imgs, size), files
+    return stack_states(imgs, size, files), files

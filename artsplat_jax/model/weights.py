@@ -34,6 +34,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import nnx
 
+from artsplat_jax import io_json
+
 from artsplat_jax.model.artsplat import abstract_init, init, param_path, weight_layouts
 from artsplat_jax.model.config import ModelConfig
 
@@ -235,7 +237,7 @@ def save_params(params, directory, cfg: ModelConfig) -> Path:
   pure = nnx.State(params).to_pure_dict() if not isinstance(params, dict) else params
   with ocp.StandardCheckpointer() as ckptr:
     ckptr.save(directory / "params", pure, force=True)
-  (directory / "model_config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=1))
+  io_json.write(directory / "model_config.json", dataclasses.asdict(cfg))
   return directory
 
 

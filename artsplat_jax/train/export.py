@@ -1,7 +1,9 @@
 """Export a training run's parameters as an inference checkpoint (config.json + params.npz).
 
   python -m artsplat_jax.train.export --config=configs/tiny_stage1.py \
-      --workdir=/work/runs/tiny_stage1 --out=artsplat_jax/assets/tiny [--step=N]
+      --workdir=/work/runs/tiny_stage1 --out=artsplat_jax/assets/tiny [--step=N] [-v 0]
+
+It prints one line; absl's `-v 0` (`--verbosity=0`) shows orbax's INFO log as well.
 
 The output folder is what `artsplat_jax.infer.predict.load_model` reads (and what `artsplat
 demo` / `reconstruct` use by default when written to artsplat_jax/assets/tiny). Next to the
@@ -16,6 +18,8 @@ import sys
 from pathlib import Path
 
 import jax
+
+from artsplat_jax import io_json
 
 
 def _git_commit() -> str:
@@ -58,7 +62,7 @@ def export(config, workdir, out, step=None, *, extra=None) -> Path:
       config=json.loads(config.to_json_best_effort()),
   )
   stamp.update(extra or {})
-  (out / "VERSION.json").write_text(json.dumps(stamp, indent=1))
+  io_json.write(out / "VERSION.json", stamp)
   return out
 
 
@@ -76,6 +80,11 @@ def main(argv=None):
   FLAGS = flags.FLAGS
 
   def _main(_):
+    from absl import logging
+    # orbax logs every checkpoint read at INFO through absl: keep the console to our line unless
+    # absl's own -v / --verbosity asks for more (e.g. -v 0 for INFO).
+    if not FLAGS["verbosity"].present:
+      logging.set_verbosity(logging.WARNING)
     extra = {"command": FLAGS.command} if FLAGS.command else None
     out = export(FLAGS.config, FLAGS.workdir, FLAGS.out, FLAGS.step, extra=extra)
     print(f"[export] wrote {out}")

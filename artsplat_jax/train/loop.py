@@ -4,8 +4,10 @@ Phases of `run`:
   1. refuse early: LPIPS weights missing while used, bad mesh/batch sizes;
   2. mesh + model + optimizer: parameters are initialised under jit directly into their FSDP
      shardings (the full model is never materialised on one device);
-  3. resume: the latest checkpoint of `workdir` (state + data iterator), or for a fresh stage-2
-     run the parameters of `train.init_from` (a stage-1 work directory);
+  3. resume: the newest checkpoint of `workdir` that restores (state + data iterator; damaged
+     newer ones are reported and moved aside; metrics.jsonl records of the steps about to be
+     replayed are dropped), or for a fresh stage-2 run the parameters of `train.init_from` (a
+     stage-1 work directory); a run already at total_steps says so and returns;
   4. compile the step once, print its per-device memory and FLOPs;
   5. loop: step, log (tqdm, JSONL, TensorBoard), stop after `max_bad_steps` non-finite updates in
      a row (the last checkpoint stays the last good one), checkpoint, validate.
@@ -29,7 +31,7 @@ from artsplat_jax.train import sharding as sh
 from artsplat_jax.train import state as state_lib
 from artsplat_jax.train.checkpoint import Checkpointer
 from artsplat_jax.train.evaluate import make_eval_step
-from artsplat_jax.train.logging import MetricWriter, to_floats
+from artsplat_jax.train.logging import MetricWriter, last_logged, to_floats
 from artsplat_jax.train.optimizer import lr_schedule, make_optimizer, optimizer_labels
 from artsplat_jax.train.step import make_train_step
 
@@ -172,12 +174,26 @@ def run(config, workdir):
   train_it = data_lib.make_iterator(config.data, "train")
   ckpt = Checkpointer(workdir / "checkpoints", max_to_keep=config.train.keep,
                       async_save=config.train.async_checkpoint)
-  writer = MetricWriter(workdir, tensorboard=config.log.tensorboard, enabled=is_main)
   state = setup.state
-  latest = ckpt.latest_step()
-  if latest is not None:
-    state, _ = ckpt.restore(latest, state_lib.abstract(state), train_it)
-    print(f"[train] resumed from {ckpt.directory} step {latest}", flush=True)
+  # The newest checkpoint that restores (a damaged newer one is reported and moved aside).
+  resumed = ckpt.restore_newest(state_lib.abstract(state), train_it)
+  writer = MetricWriter(workdir, tensorboard=config.log.tensorboard, enabled=is_main)
+  if resumed is not None:
+    latest, state, _ = resumed
+    # Steps after the checkpoint were logged by the interrupted run and are replayed now.
+    dropped = writer.drop_after(latest)
+    print(f"[train] resumed from {ckpt.directory} step {latest}"
+          + (f" (dropped {dropped} metrics.jsonl records of the replayed steps)" if dropped
+             else ""), flush=True)
+    if latest >= config.total_steps:
+      ckpt.close()
+      writer.close()
+      last = last_logged(workdir, "train", latest)
+      print(f"[train] already finished: step {latest} of total_steps {config.total_steps}; "
+            "nothing to do (raise --config.total_steps to train further)", flush=True)
+      print(f"[train] done: process {jax.process_index()} step {latest}"
+            + (f" total {last['total']!r}" if "total" in last else ""), flush=True)
+      return last
   elif config.train.init_from:
     src = Checkpointer(Path(config.train.init_from) / "checkpoints", async_save=False)
     src_step = src.latest_step()
