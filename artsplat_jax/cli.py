@@ -49,9 +49,8 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
 def _check_out(path, overwrite: bool = False, owned=None) -> str | None:
     """Refuse an output folder before any work. Returns an error message, or None when `path`
     can be written: it is not a file, its nearest existing ancestor is a writable folder, and
-    (when `owned` is given) it is empty, or --overwrite was passed, in which case the entries
-    matching the glob patterns `owned` (what the command writes) are removed now, so no earlier
-    run's file is left beside the new ones."""
+    (when `owned` is given) it is empty or --overwrite was passed (then `_clear_outputs` removes
+    the earlier outputs once the inputs have been checked)."""
     out = Path(path)
     if out.exists() and not out.is_dir():
         return f"--out {out} exists and is a file, not a folder; give a folder path"
@@ -67,6 +66,15 @@ def _check_out(path, overwrite: bool = False, owned=None) -> str | None:
     if not overwrite:
         return (f"--out {out} is not empty; choose an empty or new folder, or pass --overwrite "
                 "to replace this command's outputs there (other files are left alone)")
+    return None
+
+
+def _clear_outputs(path, owned) -> None:
+    """--overwrite: remove the entries of folder `path` matching the glob patterns `owned` (what
+    the command writes), so no earlier run's file is left beside the new ones."""
+    out = Path(path)
+    if not out.is_dir():
+        return
     removed = 0
     for pattern in owned:
         for entry in sorted(out.glob(pattern)):
@@ -77,7 +85,6 @@ def _check_out(path, overwrite: bool = False, owned=None) -> str | None:
             removed += 1
     if removed:
         _say(f"--overwrite: removed {removed} earlier output(s) from {out}")
-    return None
 
 
 def _count_outputs(out, owned) -> tuple[int, str]:
@@ -146,6 +153,8 @@ def cmd_reconstruct(args) -> int:
     steps.update(1)
     recon, _ = predict.reconstruct_images(model, images, _post_config(args))
     steps.update(1)
+    if args.overwrite:
+        _clear_outputs(args.out, export.EXPORT_OUTPUTS)
     export.export_all(args.out, recon, images=images, files=files, gifs=not args.no_gifs)
     steps.update(1)
     steps.close()
@@ -220,6 +229,8 @@ def cmd_demo(args) -> int:
             return _err(f"{e}\n  (try: artsplat demo --oracle)")
     out = Path(args.out)
     root = out / "dataset"
+    if args.overwrite:  # now, before the build: it would reuse an earlier dataset/ object
+        _clear_outputs(out, owned)
     _say(f"generating a procedural {args.category} (seed {args.seed}) and rendering 2 states x "
          f"(4 input + 12 target) views at {args.size}^2 ...")
     argv = ["--out", str(root), "--test", "1", "--categories", args.category, "--seed",
@@ -288,7 +299,8 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reconstruct", help="images of >= 2 states -> articulated Gaussians + exports",
                        description="Reconstruct an articulated object from images of >= 2 "
                        "states (any size; resized/cropped as VGGT does). Writes per-state PLYs, "
-                       "joints.json, cameras.json, a URDF with meshes, GIFs and axis PNGs.")
+                       "joints.json, cameras.json, a URDF with meshes, GIF/MP4 sweeps and orbits "
+                       "and axis PNGs.")
     r.add_argument("input", nargs="?", help="folder with one sub-folder of images per state")
     r.add_argument("--images", nargs="+", help="image files (instead of a folder)")
     r.add_argument("--states", nargs="+", help="a state label per --images file")

@@ -72,15 +72,31 @@ def test_reconstruct_end_to_end_with_a_tiny_model(tmp_path, ckpt):
     assert joints["num_states"] == 2 and len(cams["cameras"]) == 4
     assert cams["image_size"] == [42, 56]
     for f in ("gaussians_state0.ply", "gaussians_state1.ply", "sweep.gif", "orbit.gif",
-              "urdf/artsplat_object.urdf", "axes/axes_s1_v1.png"):
+              "sweep.mp4", "orbit.mp4", "urdf/artsplat_object.urdf", "axes/axes_s1_v1.png"):
         assert (out / f).is_file(), f
 
 
 @pytest.mark.slow
 def test_demo_oracle_end_to_end(tmp_path, capsys):
-    assert cli.main(["demo", "--out", str(tmp_path / "d"), "--oracle", "--category", "laptop",
+    import re
+
+    def strict(c):
+        raise AssertionError(f"non-strict JSON {c}")
+
+    d = tmp_path / "d"
+    assert cli.main(["demo", "--out", str(d), "--oracle", "--category", "laptop",
                      "--no-progress", "--no-gifs"]) == 0
     out = capsys.readouterr().out
-    assert "parts found of" in out
-    m = json.loads((tmp_path / "d" / "demo_metrics.json").read_text())
+    assert "parts found of" in out and "none failed" in out
+    m = json.loads((d / "demo_metrics.json").read_text(), parse_constant=strict)
     assert m["n_pred"] == m["n_gt"] == 1 and m["ang"] < 1.0
+    n = int(re.search(r"wrote (\d+) files", out).group(1))
+    assert n == sum(1 for f in d.rglob("*") if f.is_file())  # counts what it wrote
+    # a rerun is refused, then --overwrite replaces the outputs (a stray file stays)
+    (d / "gaussians_state7.ply").write_text("stale")
+    (d / "mine.txt").write_text("keep")
+    assert cli.main(["demo", "--out", str(d), "--oracle", "--category", "laptop",
+                     "--no-progress", "--no-gifs"]) == 2
+    assert cli.main(["demo", "--out", str(d), "--oracle", "--category", "laptop", "-q",
+                     "--no-gifs", "--overwrite"]) == 0
+    assert not (d / "gaussians_state7.ply").exists() and (d / "mine.txt").is_file()

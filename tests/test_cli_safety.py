@@ -122,6 +122,8 @@ def test_nonempty_out_needs_overwrite_which_clears_only_our_outputs(tmp_path, ca
     assert "not empty" in err and "--overwrite" in err
     assert (out / "gaussians_state2.ply").is_file()  # nothing touched without --overwrite
     assert cli._check_out(out, overwrite=True, owned=EXPORT_OUTPUTS) is None
+    assert (out / "joints.json").is_file()  # cleared only once the inputs are checked
+    cli._clear_outputs(out, EXPORT_OUTPUTS)
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
     assert cli._check_out(tmp_path / "new" / "folder", owned=EXPORT_OUTPUTS) is None
     assert cli.main(["demo", "--out", str(tmp_path / "in"), "--oracle"]) == 2
