@@ -47,6 +47,7 @@ def test_gif_frame_delay_is_one_over_fps(tmp_path):
         assert im.info.get("loop") == 0
 
 
+@pytest.mark.filterwarnings("ignore:os.fork")  # JAX warns when ffmpeg is spawned to read
 def test_mp4_has_every_frame_at_the_rate(tmp_path):
     import imageio.v2 as imageio
 
