@@ -3,6 +3,8 @@
   # tiny config train-step time, stage 1 and stage 2 (synthetic data: the step alone)
   JAX_PLATFORMS=cpu python benchmarks/train.py step --stage 1 --steps 5
   JAX_PLATFORMS=cpu python benchmarks/train.py step --stage 2 --steps 3
+  # a learning probe's step (configs/tiny_probe.py modifications), e.g. the 56² pose stage
+  JAX_PLATFORMS=cpu python benchmarks/train.py step --probe half+points+pose_first --steps 5
   # full config: compile-only per-device memory of the train step on 8 simulated devices
   XLA_FLAGS=--xla_force_host_platform_device_count=8 JAX_PLATFORMS=cpu \
       python benchmarks/train.py memory --stage 1 --data 1 --fsdp 8 --batch 8
@@ -23,9 +25,15 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def tiny_config(stage):
-  from configs import tiny_stage1, tiny_stage2
-  c = (tiny_stage1 if stage == 1 else tiny_stage2).get_config("synthetic")
+def tiny_config(stage, probe=None):
+  from configs import tiny_probe, tiny_stage1, tiny_stage2
+  if probe is not None:
+    c = tiny_probe.get_config(probe)
+    c.data.kind = "synthetic"       # the step alone, at the probe's size (data.height)
+    c.data.view_curriculum = c.data.max_joints = None
+    c.data.downsample = 1
+  else:
+    c = (tiny_stage1 if stage == 1 else tiny_stage2).get_config("synthetic")
   c.train.init_from = ""
   return c
 
@@ -35,7 +43,7 @@ def bench_step(args):
   from artsplat_jax.train import data as data_lib
   from artsplat_jax.train import loop
   from artsplat_jax.train import sharding as sh
-  c = tiny_config(args.stage)
+  c = tiny_config(args.stage, args.probe)
   mesh = sh.make_mesh(1, 1, devices=jax.devices()[:1])
   setup = loop.build(c, mesh, lpips_params=loop.load_lpips(c))
   it = data_lib.make_iterator(c.data, "train", process_index=0, process_count=1)
@@ -51,7 +59,8 @@ def bench_step(args):
     state, m = compiled(state, b, setup.lpips_params)
     jax.block_until_ready(m)
     times.append(time.perf_counter() - t0)
-  res = dict(bench="tiny_step", stage=args.stage, compile_s=round(compile_s, 1),
+  res = dict(bench="tiny_step", stage=args.stage, probe=args.probe,
+             size=int(c.data.height), batch=int(c.data.batch_size), compile_s=round(compile_s, 1),
              step_s_median=round(statistics.median(times[1:]), 3),
              step_s_all=[round(t, 3) for t in times], loss=float(m["total"]),
              flops=info.get("flops"), peak_bytes=info.get("peak_memory_in_bytes"))
@@ -97,6 +106,8 @@ def main():
   s = sub.add_parser("step")
   s.add_argument("--stage", type=int, default=1, choices=(1, 2))
   s.add_argument("--steps", type=int, default=5)
+  s.add_argument("--probe", default=None, help="a configs/tiny_probe.py argument instead of "
+                 "tiny stage --stage")
   m = sub.add_parser("memory")
   m.add_argument("--stage", type=int, default=1, choices=(1, 2))
   m.add_argument("--data", type=int, default=1)
