@@ -4,9 +4,11 @@
 // GPU/TPU): same culling, same opacity-aware screen boxes, same tile rectangles as
 // tiles.tile_rects, same masking of culled Gaussians (finite placeholders, zero gradients).
 // The backward pass recomputes the per-Gaussian forward quantities from the inputs (and takes
-// validity and the colour clamp from the forward's records) and applies the chain rule by hand; camera gradients (viewmat, K) are reduced over
-// fixed blocks of Gaussians in double precision and summed in block order, so results do not
-// depend on the thread count.
+// validity and the colour clamp from the forward's records) and applies the chain rule by hand,
+// one function per forward stage (ShColorVjp, ScreenVjp, Cov2dVjp, JacobianVjp with ClampVjp,
+// CameraFrameVjp, Cov3dVjp, QuatVjp; Backward1 chains them). Camera gradients (viewmat, K) are
+// reduced over fixed blocks of Gaussians in double precision and summed in block order, so
+// results do not depend on the thread count.
 //
 // Layouts (row-major): means [N,3], quats [N,4] (w,x,y,z), scales [N,3], opac [N],
 // sh [N,K,3], viewmats [C,4,4] world->camera, Ks [C,3,3].
@@ -35,6 +37,9 @@ constexpr int kTileSide = 16;
 constexpr double kAlphaMin = 1.0 / 255.0;
 constexpr double kExtend = 3.33;
 constexpr double kMinComp = 0.005;
+// The Jacobian's directions are clipped to the image's field of view widened by this fraction
+// of the half-FOV tangent on each side (gsplat / projection.py's 0.3; `Clamp` / `ClampVjp`).
+constexpr double kClampMargin = 0.3;
 
 // ---------------------------------------------------------------------------------------
 // Threads: a fixed block size, so the per-block reductions (and hence the results) are
@@ -140,10 +145,10 @@ Camera<T> LoadCamera(const T* vm, const T* k, int64_t width, int64_t height) {
   cam.cx = k[2];
   cam.cy = k[5];
   const T tanx = T(0.5) * T(width) / cam.fx, tany = T(0.5) * T(height) / cam.fy;
-  cam.lox = -(cam.cx / cam.fx + T(0.3) * tanx);
-  cam.hix = (T(width) - cam.cx) / cam.fx + T(0.3) * tanx;
-  cam.loy = -(cam.cy / cam.fy + T(0.3) * tany);
-  cam.hiy = (T(height) - cam.cy) / cam.fy + T(0.3) * tany;
+  cam.lox = -(cam.cx / cam.fx + T(kClampMargin) * tanx);
+  cam.hix = (T(width) - cam.cx) / cam.fx + T(kClampMargin) * tanx;
+  cam.loy = -(cam.cy / cam.fy + T(kClampMargin) * tany);
+  cam.hiy = (T(height) - cam.cy) / cam.fy + T(kClampMargin) * tany;
   return cam;
 }
 
@@ -152,6 +157,14 @@ struct Settings {
   double near_, far_, eps2d;
   bool antialiased;
 };
+
+// The clamp helper's forward half: v clipped to [lo, hi]; side = -1 / +1 when the low / high
+// bound is active, 0 when free (ClampVjp routes the gradient by it).
+template <typename T>
+inline T Clamp(T v, T lo, T hi, int& side) {
+  side = v < lo ? -1 : (v > hi ? 1 : 0);
+  return std::min(std::max(v, lo), hi);
+}
 
 // Everything the forward computes for one (camera, Gaussian); the backward reuses it.
 template <typename T>
@@ -215,10 +228,8 @@ void Forward1(const T* mu, const T* q, const T* s, T o, const T* sh, const Camer
   const bool in_depth = (tz >= T(st.near_)) & (tz <= T(st.far_));
   f.tz = in_depth ? tz : T(1);
   const T rx = f.tc[0] / f.tz, ry = f.tc[1] / f.tz;
-  f.clamp_x = rx < cam.lox ? -1 : (rx > cam.hix ? 1 : 0);
-  f.clamp_y = ry < cam.loy ? -1 : (ry > cam.hiy ? 1 : 0);
-  f.xz = std::min(std::max(rx, cam.lox), cam.hix);
-  f.yz = std::min(std::max(ry, cam.loy), cam.hiy);
+  f.xz = Clamp(rx, cam.lox, cam.hix, f.clamp_x);
+  f.yz = Clamp(ry, cam.loy, cam.hiy, f.clamp_y);
   f.J[0][0] = cam.fx / f.tz; f.J[0][1] = T(0); f.J[0][2] = -cam.fx * f.xz / f.tz;
   f.J[1][0] = T(0); f.J[1][1] = cam.fy / f.tz; f.J[1][2] = -cam.fy * f.yz / f.tz;
   T JS[2][3];
@@ -393,62 +404,87 @@ ffi::Error ProjectFwd(ffi::Buffer<DT> means, ffi::Buffer<DT> quats, ffi::Buffer<
   return ffi::Error::Success();
 }
 
-// VJP of Forward1 + Emit for one (camera, Gaussian). dr = d_rec[0..9] (columns 10, 11 are not
-// differentiable). Accumulates into the per-Gaussian gradients and the camera partials
-// dR [3][3], dT [3], dK (fx, fy, cx, cy).
+// ---------------------------------------------------------------------------------------
+// Hand VJP of Forward1 + Emit, one function per forward stage, applied in reverse order by
+// Backward1. Each stage adds into the gradients it is given, in the order the single-function
+// version did (the floating-point sums, and so the outputs, are unchanged by the split).
+// Camera partials: dR [3][3] and dT [3] as doubles, dK = (fx, fy, cx, cy).
+
+// The stages are forced inline so that the compiler optimises Backward1 as one function, as
+// it did before the split: GCC contracts a * b + c into FMAs (its C++ default) depending on
+// the surrounding code, and inlining keeps the float32 results bit-identical to the unsplit
+// version (float64 ones differ by an ulp at most in d quats / d scales).
+#define ARTSPLAT_STAGE __attribute__((always_inline)) inline
+
+// Partials of the projection stages that flow back towards the camera-frame mean and K.
 template <typename T>
-void Backward1(const T* mu, const T* q, const T* s, T o, const T* sh, const Camera<T>& cam,
-               const Settings& st, const Fwd<T>& f, bool valid, const T* dr, T* dmu, T* dq,
-               T* ds, T* dop, T* dsh, double* dR, double* dT, double* dK) {
-  // ---- SH colour (always live, like the XLA twin) ----
+struct ScreenGrad {
+  T dt[3];                   // d camera-frame mean t
+  T dfx, dfy, dcx, dcy;      // d intrinsics
+  T G2[2][2];                // d undilated 2D covariance (symmetric)
+};
+
+// SH colour (always live, like the XLA twin): rgb = max(sum_k basis_k(dir) sh_k + 0.5, 0) with
+// dir = (mu - center) / |mu - center|, center = -R^T t.
+template <typename T>
+ARTSPLAT_STAGE void ShColorVjp(const T* sh, const Camera<T>& cam, const Settings& st,
+                               const Fwd<T>& f, const T* dr, T* dmu, T* dsh, double* dR,
+                               double* dT) {
   T drgb[3];
   for (int ch = 0; ch < 3; ++ch) drgb[ch] = f.rgb_raw[ch] > T(0) ? dr[6 + ch] : T(0);
+  if (drgb[0] == T(0) && drgb[1] == T(0) && drgb[2] == T(0)) return;
   const int kd = static_cast<int>((st.degree + 1) * (st.degree + 1));
-  if (drgb[0] != T(0) || drgb[1] != T(0) || drgb[2] != T(0)) {
-    Dual dx{double(f.dir[0]), 1, 0, 0}, dy{double(f.dir[1]), 0, 1, 0},
-        dz{double(f.dir[2]), 0, 0, 1};
-    Dual basis[25];
-    ShBasis<Dual>(dx, dy, dz, static_cast<int>(st.degree), basis);
-    double gd[3] = {0, 0, 0};
-    for (int kk = 0; kk < kd; ++kk) {
-      double wk = 0;
-      for (int ch = 0; ch < 3; ++ch) {
-        dsh[kk * 3 + ch] += static_cast<T>(basis[kk].v) * drgb[ch];
-        wk += double(sh[kk * 3 + ch]) * double(drgb[ch]);
-      }
-      gd[0] += wk * basis[kk].dx;
-      gd[1] += wk * basis[kk].dy;
-      gd[2] += wk * basis[kk].dz;
+  Dual dx{double(f.dir[0]), 1, 0, 0}, dy{double(f.dir[1]), 0, 1, 0},
+      dz{double(f.dir[2]), 0, 0, 1};
+  Dual basis[25];
+  ShBasis<Dual>(dx, dy, dz, static_cast<int>(st.degree), basis);
+  double gd[3] = {0, 0, 0};
+  for (int kk = 0; kk < kd; ++kk) {
+    double wk = 0;
+    for (int ch = 0; ch < 3; ++ch) {
+      dsh[kk * 3 + ch] += static_cast<T>(basis[kk].v) * drgb[ch];
+      wk += double(sh[kk * 3 + ch]) * double(drgb[ch]);
     }
-    if (f.d_ok) {
-      // dir = d / |d|: dd = (g - dir (dir . g)) / |d|
-      const double dot = gd[0] * f.dir[0] + gd[1] * f.dir[1] + gd[2] * f.dir[2];
-      double dd[3];
-      for (int i = 0; i < 3; ++i) {
-        dd[i] = (gd[i] - double(f.dir[i]) * dot) * double(f.dnorm_inv);
-        dmu[i] += static_cast<T>(dd[i]);
-      }
-      // d = mu - center, center = -R^T t: dcenter = -dd; dT = R dd; dR[j][i] += t_j dd_i.
-      for (int j = 0; j < 3; ++j) {
-        dT[j] += double(cam.R[j][0]) * dd[0] + double(cam.R[j][1]) * dd[1] +
-                 double(cam.R[j][2]) * dd[2];
-        for (int i = 0; i < 3; ++i) dR[3 * j + i] += double(cam.t[j]) * dd[i];
-      }
-    }
+    gd[0] += wk * basis[kk].dx;
+    gd[1] += wk * basis[kk].dy;
+    gd[2] += wk * basis[kk].dz;
   }
-  if (!valid) return;
+  if (!f.d_ok) return;
+  // dir = d / |d|: dd = (g - dir (dir . g)) / |d|
+  const double dot = gd[0] * f.dir[0] + gd[1] * f.dir[1] + gd[2] * f.dir[2];
+  double dd[3];
+  for (int i = 0; i < 3; ++i) {
+    dd[i] = (gd[i] - double(f.dir[i]) * dot) * double(f.dnorm_inv);
+    dmu[i] += static_cast<T>(dd[i]);
+  }
+  // d = mu - center, center = -R^T t: dcenter = -dd; dT = R dd; dR[j][i] += t_j dd_i.
+  for (int j = 0; j < 3; ++j) {
+    dT[j] += double(cam.R[j][0]) * dd[0] + double(cam.R[j][1]) * dd[1] +
+             double(cam.R[j][2]) * dd[2];
+    for (int i = 0; i < 3; ++i) dR[3 * j + i] += double(cam.t[j]) * dd[i];
+  }
+}
 
-  // ---- projection ----
+// Record outputs -> the 2D stage: means2d = (fx tx / tz + cx, fy ty / tz + cy), depth = tz,
+// conic = inverse of the dilated 2D covariance, opacity (x the antialiasing compensation rho).
+template <typename T>
+ARTSPLAT_STAGE ScreenGrad<T> ScreenVjp(T o, const Camera<T>& cam, const Settings& st,
+                                       const Fwd<T>& f, const T* dr, T* dop) {
   const T fx = cam.fx, fy = cam.fy, tz = f.tz;
   const T du = dr[0], dv = dr[1], dA = dr[2], dB = dr[3], dC = dr[4], dO = dr[5];
-  T dt[3] = {0, 0, dr[9]};   // depth output = camera z
-  T dfx = 0, dfy = 0, dcx = du, dcy = dv;
-  // means2d = (fx tx / tz + cx, fy ty / tz + cy)
-  dfx += du * f.tc[0] / tz;
-  dfy += dv * f.tc[1] / tz;
-  dt[0] += du * fx / tz;
-  dt[1] += dv * fy / tz;
-  dt[2] += -(du * fx * f.tc[0] + dv * fy * f.tc[1]) / (tz * tz);
+  ScreenGrad<T> g;
+  g.dt[0] = 0;
+  g.dt[1] = 0;
+  g.dt[2] = dr[9];   // depth output = camera z
+  g.dfx = 0;
+  g.dfy = 0;
+  g.dcx = du;
+  g.dcy = dv;
+  g.dfx += du * f.tc[0] / tz;
+  g.dfy += dv * f.tc[1] / tz;
+  g.dt[0] += du * fx / tz;
+  g.dt[1] += dv * fy / tz;
+  g.dt[2] += -(du * fx * f.tc[0] + dv * fy * f.tc[1]) / (tz * tz);
   // conic = inverse of the dilated covariance: dSigma2 = -Q G Q.
   const T A = f.conic[0], B = f.conic[1], Cc = f.conic[2];
   T dsxx = -(A * A * dA + A * B * dB + B * B * dC);
@@ -456,6 +492,7 @@ void Backward1(const T* mu, const T* q, const T* s, T o, const T* sh, const Came
   T dsyy = -(B * B * dA + B * Cc * dB + Cc * Cc * dC);
   T dsxx0 = 0, dsyy0 = 0;
   if (st.antialiased) {
+    // opacity = o rho, rho = sqrt(max(det_raw / det, floor^2)).
     *dop += dO * f.rho;
     if (f.ratio_free) {
       const T dratio = dO * o * T(0.5) / f.rho;
@@ -471,60 +508,76 @@ void Backward1(const T* mu, const T* q, const T* s, T o, const T* sh, const Came
   } else {
     *dop += dO;
   }
+  // The eps2d dilation is a constant shift: the dilated and undilated gradients add.
   dsxx0 += dsxx;
   dsyy0 += dsyy;
-  // cov2 = J SigC J^T with G2 = [[dsxx0, dsxy / 2], [dsxy / 2, dsyy0]].
-  const T G2[2][2] = {{dsxx0, T(0.5) * dsxy}, {T(0.5) * dsxy, dsyy0}};
-  // dJ = G2 J SigC^T + G2^T J SigC
+  g.G2[0][0] = dsxx0;
+  g.G2[0][1] = T(0.5) * dsxy;
+  g.G2[1][0] = T(0.5) * dsxy;
+  g.G2[1][1] = dsyy0;
+  return g;
+}
+
+// cov2 = J SigC J^T: dJ = G2 J SigC^T + G2^T J SigC, dSigC = J^T G2 J.
+template <typename T>
+ARTSPLAT_STAGE void Cov2dVjp(const Fwd<T>& f, const T (&G2)[2][2], T (&dJ)[2][3], T (&dSC)[3][3]) {
   T JS[2][3], JSt[2][3];
   for (int i = 0; i < 2; ++i)
     for (int j = 0; j < 3; ++j) {
       JS[i][j] = f.J[i][0] * f.SigC[0][j] + f.J[i][1] * f.SigC[1][j] + f.J[i][2] * f.SigC[2][j];
       JSt[i][j] = f.J[i][0] * f.SigC[j][0] + f.J[i][1] * f.SigC[j][1] + f.J[i][2] * f.SigC[j][2];
     }
-  T dJ[2][3];
   for (int i = 0; i < 2; ++i)
     for (int j = 0; j < 3; ++j)
       dJ[i][j] = G2[i][0] * JSt[0][j] + G2[i][1] * JSt[1][j] + G2[0][i] * JS[0][j] +
                  G2[1][i] * JS[1][j];
-  // dSigC = J^T G2 J
   T GJ[2][3];
   for (int i = 0; i < 2; ++i)
     for (int j = 0; j < 3; ++j) GJ[i][j] = G2[i][0] * f.J[0][j] + G2[i][1] * f.J[1][j];
-  T dSC[3][3];
   for (int i = 0; i < 3; ++i)
     for (int j = 0; j < 3; ++j) dSC[i][j] = f.J[0][i] * GJ[0][j] + f.J[1][i] * GJ[1][j];
-  // J = [[fx/tz, 0, -fx xz/tz], [0, fy/tz, -fy yz/tz]]
-  dfx += dJ[0][0] / tz - dJ[0][2] * f.xz / tz;
-  dfy += dJ[1][1] / tz - dJ[1][2] * f.yz / tz;
-  dt[2] += (-dJ[0][0] * fx + dJ[0][2] * fx * f.xz - dJ[1][1] * fy + dJ[1][2] * fy * f.yz) /
-           (tz * tz);
+}
+
+// The clamp helper: v = clip(t_a / tz, lo, hi) on one image axis (x: t_a = tx, focal fx,
+// centre cx, extent W; y likewise). Like jnp.clip, the gradient goes to the input when the
+// clip is free and to the active bound otherwise; the bounds depend on K through
+// lo = -(c + m E / 2) / f and hi = ((1 + m / 2) E - c) / f (m = kClampMargin, LoadCamera).
+template <typename T>
+inline void ClampVjp(int side, T dv, T t_a, T tz, T focal, T centre, T extent, T& dt_a,
+                     T& dt_z, T& d_centre, T& d_focal) {
+  if (side == 0) {
+    dt_a += dv / tz;
+    dt_z += -dv * t_a / (tz * tz);
+  } else if (side < 0) {
+    d_centre += -dv / focal;
+    d_focal += dv * (centre + T(0.5 * kClampMargin) * extent) / (focal * focal);
+  } else {
+    d_centre += -dv / focal;
+    d_focal += -dv * (T(1 + 0.5 * kClampMargin) * extent - centre) / (focal * focal);
+  }
+}
+
+// J = [[fx/tz, 0, -fx xz/tz], [0, fy/tz, -fy yz/tz]] with (xz, yz) the clamped directions.
+template <typename T>
+ARTSPLAT_STAGE void JacobianVjp(const Camera<T>& cam, const Settings& st, const Fwd<T>& f,
+                                const T (&dJ)[2][3], ScreenGrad<T>& g) {
+  const T fx = cam.fx, fy = cam.fy, tz = f.tz;
+  g.dfx += dJ[0][0] / tz - dJ[0][2] * f.xz / tz;
+  g.dfy += dJ[1][1] / tz - dJ[1][2] * f.yz / tz;
+  g.dt[2] += (-dJ[0][0] * fx + dJ[0][2] * fx * f.xz - dJ[1][1] * fy + dJ[1][2] * fy * f.yz) /
+             (tz * tz);
   const T dxz = -dJ[0][2] * fx / tz, dyz = -dJ[1][2] * fy / tz;
-  // xz = clip(tx / tz, lo, hi): the gradient goes to the active bound (as jnp.clip), whose
-  // value depends on K: lo = -(cx + 0.15 W) / fx, hi = (1.15 W - cx) / fx.
-  const T Wd = T(st.width), Hd = T(st.height);
-  if (f.clamp_x == 0) {
-    dt[0] += dxz / tz;
-    dt[2] += -dxz * f.tc[0] / (tz * tz);
-  } else if (f.clamp_x < 0) {
-    dcx += -dxz / fx;
-    dfx += dxz * (cam.cx + T(0.15) * Wd) / (fx * fx);
-  } else {
-    dcx += -dxz / fx;
-    dfx += -dxz * (T(1.15) * Wd - cam.cx) / (fx * fx);
-  }
-  if (f.clamp_y == 0) {
-    dt[1] += dyz / tz;
-    dt[2] += -dyz * f.tc[1] / (tz * tz);
-  } else if (f.clamp_y < 0) {
-    dcy += -dyz / fy;
-    dfy += dyz * (cam.cy + T(0.15) * Hd) / (fy * fy);
-  } else {
-    dcy += -dyz / fy;
-    dfy += -dyz * (T(1.15) * Hd - cam.cy) / (fy * fy);
-  }
-  dK[0] += dfx; dK[1] += dfy; dK[2] += dcx; dK[3] += dcy;
-  // SigC = R Sig R^T: dSig = R^T dSC R; dR += dSC R Sig^T + dSC^T R Sig.
+  ClampVjp<T>(f.clamp_x, dxz, f.tc[0], tz, fx, cam.cx, T(st.width), g.dt[0], g.dt[2], g.dcx,
+              g.dfx);
+  ClampVjp<T>(f.clamp_y, dyz, f.tc[1], tz, fy, cam.cy, T(st.height), g.dt[1], g.dt[2], g.dcy,
+              g.dfy);
+}
+
+// SigC = R Sig R^T: dSig = R^T dSC R, dR += dSC R Sig^T + dSC^T R Sig; then t = R mu + T.
+template <typename T>
+ARTSPLAT_STAGE void CameraFrameVjp(const T* mu, const Camera<T>& cam, const Fwd<T>& f,
+                                   const T (&dSC)[3][3], const T (&dt)[3], T (&dSig)[3][3],
+                                   T* dmu, double* dR, double* dT) {
   T RS[3][3];   // R Sig (Sig symmetric)
   for (int i = 0; i < 3; ++i)
     for (int j = 0; j < 3; ++j)
@@ -536,20 +589,25 @@ void Backward1(const T* mu, const T* q, const T* s, T o, const T* sh, const Came
         acc += double(dSC[i][k] + dSC[k][i]) * double(RS[k][j]);
       dR[3 * i + j] += acc;
     }
-  T tmp[3][3], dSig[3][3];
+  T tmp[3][3];
   for (int i = 0; i < 3; ++i)
     for (int j = 0; j < 3; ++j)
       tmp[i][j] = dSC[i][0] * cam.R[0][j] + dSC[i][1] * cam.R[1][j] + dSC[i][2] * cam.R[2][j];
   for (int i = 0; i < 3; ++i)
     for (int j = 0; j < 3; ++j)
       dSig[i][j] = cam.R[0][i] * tmp[0][j] + cam.R[1][i] * tmp[1][j] + cam.R[2][i] * tmp[2][j];
-  // t = R mu + T
   for (int i = 0; i < 3; ++i) {
     dmu[i] += cam.R[0][i] * dt[0] + cam.R[1][i] * dt[1] + cam.R[2][i] * dt[2];
     dT[i] += dt[i];
     for (int j = 0; j < 3; ++j) dR[3 * i + j] += double(dt[i]) * double(mu[j]);
   }
-  // Sig = M M^T: dM = (dSig + dSig^T) M
+}
+
+// Sig = M M^T with M = Rq diag(s): dM = (dSig + dSig^T) M; ds_j = sum_i dM_ij Rq_ij, and
+// G = dRq = dM diag(s) for the quaternion stage.
+template <typename T>
+ARTSPLAT_STAGE void Cov3dVjp(const T* s, const Fwd<T>& f, const T (&dSig)[3][3], T* ds,
+                             T (&G)[3][3]) {
   T dM[3][3];
   for (int i = 0; i < 3; ++i)
     for (int j = 0; j < 3; ++j) {
@@ -557,8 +615,6 @@ void Backward1(const T* mu, const T* q, const T* s, T o, const T* sh, const Came
       for (int k = 0; k < 3; ++k) acc += (dSig[i][k] + dSig[k][i]) * f.M[k][j];
       dM[i][j] = acc;
     }
-  // M = Rq diag(s)
-  T G[3][3];
   for (int j = 0; j < 3; ++j) {
     T acc = 0;
     for (int i = 0; i < 3; ++i) {
@@ -567,19 +623,44 @@ void Backward1(const T* mu, const T* q, const T* s, T o, const T* sh, const Came
     }
     ds[j] += acc;
   }
-  if (f.q_ok) {
-    const T w = f.qn[0], x = f.qn[1], y = f.qn[2], z = f.qn[3];
-    T dn[4];
-    dn[0] = 2 * (-z * G[0][1] + y * G[0][2] + z * G[1][0] - x * G[1][2] - y * G[2][0] + x * G[2][1]);
-    dn[1] = 2 * (y * G[0][1] + z * G[0][2] + y * G[1][0] - 2 * x * G[1][1] - w * G[1][2] +
-                 z * G[2][0] + w * G[2][1] - 2 * x * G[2][2]);
-    dn[2] = 2 * (-2 * y * G[0][0] + x * G[0][1] + w * G[0][2] + x * G[1][0] + z * G[1][2] -
-                 w * G[2][0] + z * G[2][1] - 2 * y * G[2][2]);
-    dn[3] = 2 * (-2 * z * G[0][0] - w * G[0][1] + x * G[0][2] + w * G[1][0] - 2 * z * G[1][1] +
-                 y * G[1][2] + x * G[2][0] + y * G[2][1]);
-    const T dot = dn[0] * f.qn[0] + dn[1] * f.qn[1] + dn[2] * f.qn[2] + dn[3] * f.qn[3];
-    for (int i = 0; i < 4; ++i) dq[i] += (dn[i] - f.qn[i] * dot) * f.qinv;
-  }
+}
+
+// Rq = rotation of qn = q / |q| (w, x, y, z); no gradient for a replaced zero quaternion.
+template <typename T>
+ARTSPLAT_STAGE void QuatVjp(const Fwd<T>& f, const T (&G)[3][3], T* dq) {
+  if (!f.q_ok) return;
+  const T w = f.qn[0], x = f.qn[1], y = f.qn[2], z = f.qn[3];
+  T dn[4];
+  dn[0] = 2 * (-z * G[0][1] + y * G[0][2] + z * G[1][0] - x * G[1][2] - y * G[2][0] + x * G[2][1]);
+  dn[1] = 2 * (y * G[0][1] + z * G[0][2] + y * G[1][0] - 2 * x * G[1][1] - w * G[1][2] +
+               z * G[2][0] + w * G[2][1] - 2 * x * G[2][2]);
+  dn[2] = 2 * (-2 * y * G[0][0] + x * G[0][1] + w * G[0][2] + x * G[1][0] + z * G[1][2] -
+               w * G[2][0] + z * G[2][1] - 2 * y * G[2][2]);
+  dn[3] = 2 * (-2 * z * G[0][0] - w * G[0][1] + x * G[0][2] + w * G[1][0] - 2 * z * G[1][1] +
+               y * G[1][2] + x * G[2][0] + y * G[2][1]);
+  const T dot = dn[0] * f.qn[0] + dn[1] * f.qn[1] + dn[2] * f.qn[2] + dn[3] * f.qn[3];
+  for (int i = 0; i < 4; ++i) dq[i] += (dn[i] - f.qn[i] * dot) * f.qinv;
+}
+
+// VJP of Forward1 + Emit for one (camera, Gaussian). dr = d_rec[0..9] (columns 10, 11 are not
+// differentiable). Accumulates into the per-Gaussian gradients and the camera partials
+// dR [3][3], dT [3], dK (fx, fy, cx, cy). Culled instances get only the colour gradient.
+template <typename T>
+void Backward1(const T* mu, const T* s, T o, const T* sh, const Camera<T>& cam,
+               const Settings& st, const Fwd<T>& f, bool valid, const T* dr, T* dmu, T* dq,
+               T* ds, T* dop, T* dsh, double* dR, double* dT, double* dK) {
+  ShColorVjp<T>(sh, cam, st, f, dr, dmu, dsh, dR, dT);
+  if (!valid) return;
+  ScreenGrad<T> g = ScreenVjp<T>(o, cam, st, f, dr, dop);
+  T dJ[2][3], dSC[3][3];
+  Cov2dVjp<T>(f, g.G2, dJ, dSC);
+  JacobianVjp<T>(cam, st, f, dJ, g);
+  dK[0] += g.dfx; dK[1] += g.dfy; dK[2] += g.dcx; dK[3] += g.dcy;
+  T dSig[3][3];
+  CameraFrameVjp<T>(mu, cam, f, dSC, g.dt, dSig, dmu, dR, dT);
+  T G[3][3];
+  Cov3dVjp<T>(s, f, dSig, ds, G);
+  QuatVjp<T>(f, G, dq);
 }
 
 template <typename T, ffi::DataType DT>
@@ -630,7 +711,7 @@ ffi::Error ProjectBwd(ffi::Buffer<DT> means, ffi::Buffer<DT> quats, ffi::Buffer<
         const T* rcg = rc + (c * n + g) * kRec;
         const bool valid = rcg[5] != T(0);
         for (int ch = 0; ch < 3; ++ch) f.rgb_raw[ch] = rcg[6 + ch];
-        Backward1<T>(sc.mu + 3 * g, sc.q + 4 * g, sc.s + 3 * g, sc.o[g], sc.sh + g * ncoef * 3,
+        Backward1<T>(sc.mu + 3 * g, sc.s + 3 * g, sc.o[g], sc.sh + g * ncoef * 3,
                      sc.cams[c], sc.st, f, valid, drg, dmu + 3 * g, dq + 4 * g, ds + 3 * g,
                      dop + g, dsh + g * ncoef * 3, pc, pc + 9, pc + 12);
       }
