@@ -72,24 +72,7 @@ void RunThreads(int threads, Fn fn) {
   for (auto& th : pool) th.join();
 }
 
-// exp(x) for x <= 0 without branches or libm calls so that the lane loops vectorise
-// (Cephes expf: range reduction by ln 2 and a degree-6 polynomial, ~1 ulp).
-inline float ExpNeg(float x) {
-  x = std::max(x, -87.0f);
-  const float n = std::floor(x * 1.44269504088896341f + 0.5f);
-  const float r = x - n * 0.693359375f + n * 2.12194440e-4f;
-  float p = 1.9875691500e-4f;
-  p = p * r + 1.3981999507e-3f;
-  p = p * r + 8.3334519073e-3f;
-  p = p * r + 4.1665795894e-2f;
-  p = p * r + 1.6666665459e-1f;
-  p = p * r + 5.0000001201e-1f;
-  const float y = p * r * r + r + 1.0f;
-  const int32_t bits = (static_cast<int32_t>(n) + 127) << 23;
-  float scale;
-  std::memcpy(&scale, &bits, sizeof(scale));
-  return y * scale;
-}
+// exp(x) of the generic (float64) half-row kernels; float32 uses ExpNegV below.
 inline double ExpNeg(double x) { return std::exp(x); }
 
 // One entry's geometry relative to a tile, and the rows / half rows it can reach.
@@ -184,7 +167,9 @@ inline void StoreV(float* p, v8f v) { std::memcpy(p, &v, sizeof(v)); }
 inline void StoreV(int32_t* p, v8i v) { std::memcpy(p, &v, sizeof(v)); }
 inline v8f Splat(float x) { return v8f{} + x; }
 
-// ExpNeg on 8 lanes (same polynomial as the scalar version; floor via truncate-and-fix).
+// exp(x) for x <= 0 on 8 lanes without branches or libm calls, so that the lane loops
+// vectorise (Cephes expf: range reduction by ln 2 and a degree-6 polynomial, ~1 ulp; floor via
+// truncate-and-fix).
 inline v8f ExpNegV(v8f x) {
   x = x < -87.0f ? Splat(-87.0f) : x;
   const v8f y = x * 1.44269504088896341f + 0.5f;
