@@ -13,7 +13,8 @@ from typing import Tuple
 
 # Parameter groups, by path. Each rule is (group, regex matched with re.search against the
 # '/'-joined parameter path). Rules must be mutually exclusive: `param_groups` raises if a
-# parameter matches zero or several rules (tests/test_model_groups.py proves coverage).
+# parameter matches zero or several rules (coverage: test_every_param_in_exactly_one_group in
+# tests/test_model_params.py).
 # LoRA adapters live inside aggregator / DINO Linear layers, so the LoRA rule is the only one
 # that matches a 'lora_' leaf and the others exclude it.
 DEFAULT_GROUP_RULES: Tuple[Tuple[str, str], ...] = (

@@ -3,7 +3,9 @@
 step        int32 []  batches consumed (skipped non-finite updates included)
 params      model parameters (nnx.State pytree from `model.init`)
 opt_state   optax state (frozen groups have none)
-rng         uint32 [2] raw PRNG key; per-step keys are fold_in(rng, step)
+rng         uint32 [2] raw PRNG key, PRNGKey(seed). Carried and checkpointed only: the train step
+            draws no randomness, so nothing reads or folds it today (it stays in the state so
+            checkpoints keep their format; a stochastic step should use fold_in(rng, step)).
 bad_streak  int32 []  consecutive skipped (non-finite) updates
 skipped     int32 []  total skipped updates
 """
