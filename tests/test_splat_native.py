@@ -133,7 +133,7 @@ def _pipeline_inputs(seed=3):
 
 def test_csr_binning_gives_the_xla_lists():
     args, grid, rec, rects, lists, offsets, counts = _pipeline_inputs()
-    ref = bin_instances(rects[None], rec[None, :, 9], grid, 1 << 14, 512, "xla")
+    ref = bin_instances(rects[None], rec[None, :, 9], grid, 1 << 14, 512)
     np.testing.assert_array_equal(counts, ref.counts)
     lists, offsets = np.asarray(lists), np.asarray(offsets)
     table = np.asarray(ref.table)
@@ -161,7 +161,7 @@ def test_native_compositor_matches_the_xla_compositor(max_alpha):
         seg = lists_np[off_np[t]:off_np[t + 1]]
         table[:len(seg), t] = seg
     ox, oy = _tile_origins(grid, 1, jnp.float32)
-    ccfg = CompositeConfig(max_alpha=max_alpha, chunk=32, tiles_per_group=64, backend="xla")
+    ccfg = CompositeConfig(max_alpha=max_alpha, chunk=32, tiles_per_group=64)
 
     def xla_maps(r):
         feats = jnp.concatenate([r[:, :10], jnp.zeros((1, 10), r.dtype)], 0).T

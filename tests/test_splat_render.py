@@ -279,16 +279,46 @@ def test_bad_inputs_raise_value_errors():
         splat.render(*args, H, W, jnp.ones(4))
 
 
-def test_building_blocks_are_xla_only_and_point_to_the_native_pipeline():
+def test_building_blocks_take_no_backend_argument():
+    """bin_instances / composite are the XLA kernels; the backend choice lives only in
+    render_views (splat/backends.py). Their former `backend=` arguments, which existed only to
+    raise, are gone: passing one is a TypeError."""
     grid = tile_grid(W, H)
     rects, depths = jnp.zeros((1, 2, 4), jnp.int32), jnp.ones((1, 2))
-    with pytest.raises(ValueError, match=r"bin_instances: backend='native'.*render_views"):
+    with pytest.raises(TypeError, match="backend"):
         bin_instances(rects, depths, grid, 64, 16, backend="native")
-    cfg = CompositeConfig(max_alpha=0.999, chunk=32, tiles_per_group=64, backend="native")
-    nt = grid.num_tiles
-    with pytest.raises(ValueError, match=r"composite: backend='native'.*render_views"):
-        composite(jnp.zeros((10, 3)), jnp.full((4, nt), 2, jnp.int32), jnp.zeros(nt, jnp.int32),
-                  jnp.zeros(nt), jnp.zeros(nt), cfg)
+    assert "backend" not in CompositeConfig._fields
+    with pytest.raises(TypeError, match="backend"):
+        CompositeConfig(max_alpha=0.999, chunk=32, tiles_per_group=64, backend="native")
+
+
+# Every registered rasterizer backend must be covered by the backend-parametrized tests here
+# (against the dense twin): registering one without adding it to these fails the next test.
+BACKENDS_UNDER_TEST = ("xla", "native")
+
+
+def test_every_registered_backend_is_under_test():
+    assert set(splat.backend_names()) - {"auto"} == set(BACKENDS_UNDER_TEST)
+
+
+def test_backend_registry_resolves_and_rejects():
+    from artsplat_jax.splat import backends
+    assert splat.get_backend("xla").name == "xla"
+    assert backends.resolve_backend("auto") == ("native" if NATIVE else "xla")
+    with pytest.raises(ValueError, match=r"backend='cuda'.*expected one of .*'xla'"):
+        splat.render(*_scene(0), H, W, BG, backend="cuda")
+    with pytest.raises(ValueError, match="reserved"):
+        splat.register_backend(splat.Backend("auto", render=None))
+    # An unavailable backend is refused with its hint, and "auto" skips it.
+    fake = splat.Backend("fake_unavailable", render=None, available=lambda: False,
+                         auto_platforms=("*",), priority=100, unavailable_hint="build it first")
+    splat.register_backend(fake)
+    try:
+        with pytest.raises(ValueError, match="not available here; build it first"):
+            splat.get_backend("fake_unavailable")
+        assert backends.resolve_backend("auto") == ("native" if NATIVE else "xla")
+    finally:
+        del backends._REGISTRY["fake_unavailable"]
 
 
 @pytest.mark.slow

@@ -16,8 +16,10 @@ import numpy as np
 from flax import struct
 
 from artsplat_jax.splat import native
+from artsplat_jax.splat.backends import Backend, get_backend, register_backend
+from artsplat_jax.splat.backends import resolve_backend  # noqa: F401 (re-exported)
 from artsplat_jax.splat.composite import PIXELS, CompositeConfig, composite
-from artsplat_jax.splat.projection import project_gaussians, view_directions
+from artsplat_jax.splat.projection import EPS2D, project_gaussians, view_directions
 from artsplat_jax.splat.sh import sh_degree_from_coeffs, sh_to_color
 from artsplat_jax.splat.tiles import TILE, TileGrid, bin_instances, tile_grid, tile_rects
 
@@ -26,7 +28,6 @@ from artsplat_jax.splat.tiles import TILE, TileGrid, bin_instances, tile_grid, t
 DEFAULT_MAX_ALPHA = 0.999
 _STATIC = ("height", "width", "max_alpha", "antialiased", "capacity", "tile_capacity", "near",
            "far", "eps2d", "sh_degree", "chunk", "tiles_per_group", "backend")
-BACKENDS = ("auto", "xla", "native")
 
 
 @struct.dataclass
@@ -61,18 +62,6 @@ def default_buckets(n: int, num_cameras: int, grid: TileGrid) -> tuple[int, int]
     tiles = num_cameras * grid.num_tiles
     tile_capacity = min(capacity, bucket(4 * capacity // tiles, 256))
     return capacity, tile_capacity
-
-
-def resolve_backend(backend: str) -> str:
-    """"auto" -> "native" when JAX runs on CPU and the native kernel is available, else "xla"."""
-    if backend not in BACKENDS:
-        raise ValueError(f"splat: backend={backend!r}; expected one of {BACKENDS}")
-    if backend == "auto":
-        return "native" if jax.default_backend() == "cpu" and native.available() else "xla"
-    if backend == "native" and not native.available():
-        raise ValueError("splat: backend='native' requested but the native CPU compositor "
-                         "could not be built (see the warning); use backend='xla'")
-    return backend
 
 
 def _check_inputs(fn, means, quats, scales, opacities, sh, viewmats, Ks, height, width,
@@ -147,7 +136,7 @@ def render_views(means, quats, scales, opacities, sh, viewmats, Ks, height: int,
                  background=None, *, max_alpha: float = DEFAULT_MAX_ALPHA,
                  antialiased: bool = False, capacity: int | None = None,
                  tile_capacity: int | None = None, near: float = 0.01, far: float = 1e10,
-                 eps2d: float = 0.3, sh_degree: int | None = None, chunk: int = 32,
+                 eps2d: float = EPS2D, sh_degree: int | None = None, chunk: int = 32,
                  tiles_per_group: int = 64, backend: str = "auto") -> RenderResult:
     """Render one set of Gaussians from C cameras in one call (one binning, one sort).
 
@@ -162,8 +151,9 @@ def render_views(means, quats, scales, opacities, sh, viewmats, Ks, height: int,
       tile_capacity: static per-tile list bound. None = `default_buckets` (a guess).
       near, far: camera-z culling; eps2d: 2D dilation in px^2; sh_degree: evaluate a lower
       degree than stored. chunk, tiles_per_group: XLA compositor scheduling (speed only).
-      backend: "xla" (lockstep scan, any platform), "native" (C++ CPU kernel through the XLA
-      FFI: dynamic per-tile loops, same results) or "auto" (native on CPU when it builds).
+      backend: a name in splat/backends.py's registry: "xla" (lockstep scan, any platform),
+      "native" (C++ CPU kernel through the XLA FFI: dynamic per-tile loops, same results) or
+      "auto" (native on CPU when it builds, else xla).
     Returns:
       `RenderResult` with leading [C]. `overflow` is True (for every camera) when either buffer
       was too small; `n_pairs` / `max_tile_count` are exact regardless, so the next bucket is known.
@@ -185,28 +175,48 @@ def render_views(means, quats, scales, opacities, sh, viewmats, Ks, height: int,
         raise ValueError(f"splat.render_views: capacity={capacity} and tile_capacity="
                          f"{tile_capacity} must be >= 1")
 
-    backend = resolve_backend(backend)
-    if backend == "native":
-        # C++ kernels for every stage (splat/cpu.py); same lists, pixels and gradients.
-        from artsplat_jax.splat import cpu
-        degree = sh_degree_from_coeffs(sh.shape[1]) if sh_degree is None else int(sh_degree)
-        if degree > sh_degree_from_coeffs(sh.shape[1]):
-            raise ValueError(f"splat.render_views: sh_degree={degree} > stored degree "
-                             f"{sh_degree_from_coeffs(sh.shape[1])}")
-        acc, trans, counts = cpu.render_native(
-            means, quats, scales, opacities, sh, viewmats, Ks, grid, capacity=capacity,
-            tile_capacity=tile_capacity, max_alpha=max_alpha, near=near, far=far,
-            eps2d=eps2d, antialiased=antialiased, degree=degree)
-        color, alpha, depth, exp_depth = _finish(acc, trans, background, dtype)
-        counts = counts.reshape(c, grid.num_tiles)
-        n_pairs = jnp.sum(counts, axis=1)
-        overflow = (jnp.sum(n_pairs) > capacity) | (jnp.max(counts, initial=0) > tile_capacity)
-        return RenderResult(
-            color=color, alpha=alpha, depth=depth, expected_depth=exp_depth,
-            overflow=jnp.broadcast_to(overflow, (c,)), n_pairs=n_pairs,
-            max_tile_count=jnp.max(counts, axis=1))
-    proj, colors = _project_all(means, quats, scales, opacities, sh, viewmats, Ks, height,
-                                width, near=near, far=far, eps2d=eps2d,
+    render_fn = get_backend(backend).render
+    acc, trans, counts, overflow = render_fn(
+        means, quats, scales, opacities, sh, viewmats, Ks, grid, capacity=capacity,
+        tile_capacity=tile_capacity, max_alpha=max_alpha, near=near, far=far, eps2d=eps2d,
+        antialiased=antialiased, sh_degree=sh_degree, chunk=chunk,
+        tiles_per_group=tiles_per_group)
+    color, alpha, depth, exp_depth = _finish(acc, trans, background, dtype)
+    counts = counts.reshape(c, grid.num_tiles)
+    return RenderResult(
+        color=color, alpha=alpha, depth=depth, expected_depth=exp_depth,
+        overflow=jnp.broadcast_to(overflow, (c,)), n_pairs=jnp.sum(counts, axis=1),
+        max_tile_count=jnp.max(counts, axis=1))
+
+
+# ------------------------------------------------------------------ the built-in backends
+def _render_native(means, quats, scales, opacities, sh, viewmats, Ks, grid, *, capacity,
+                   tile_capacity, max_alpha, near, far, eps2d, antialiased, sh_degree,
+                   chunk, tiles_per_group):
+    """C++ kernels for every stage (splat/cpu.py); same lists, pixels and gradients as "xla".
+    chunk / tiles_per_group (XLA scheduling) do not apply."""
+    del chunk, tiles_per_group
+    from artsplat_jax.splat import cpu
+    stored = sh_degree_from_coeffs(sh.shape[1])
+    degree = stored if sh_degree is None else int(sh_degree)
+    if degree > stored:
+        raise ValueError(f"splat.render_views: sh_degree={degree} > stored degree {stored}")
+    acc, trans, counts = cpu.render_native(
+        means, quats, scales, opacities, sh, viewmats, Ks, grid, capacity=capacity,
+        tile_capacity=tile_capacity, max_alpha=max_alpha, near=near, far=far,
+        eps2d=eps2d, antialiased=antialiased, degree=degree)
+    overflow = (jnp.sum(counts) > capacity) | (jnp.max(counts, initial=0) > tile_capacity)
+    return acc, trans, counts, overflow
+
+
+def _render_xla(means, quats, scales, opacities, sh, viewmats, Ks, grid, *, capacity,
+                tile_capacity, max_alpha, near, far, eps2d, antialiased, sh_degree, chunk,
+                tiles_per_group):
+    """Projection + SH, `bin_instances` (prefix sum + one sort) and the lockstep compositor."""
+    dtype = means.dtype
+    c, n = viewmats.shape[0], means.shape[0]
+    proj, colors = _project_all(means, quats, scales, opacities, sh, viewmats, Ks, grid.height,
+                                grid.width, near=near, far=far, eps2d=eps2d,
                                 antialiased=antialiased, sh_degree=sh_degree)
     rects = tile_rects(proj.means2d, proj.radii, grid)                    # [C, N, 4]
     binning = bin_instances(rects, proj.depths, grid, capacity, tile_capacity)
@@ -221,16 +231,16 @@ def render_views(means, quats, scales, opacities, sh, viewmats, Ks, height: int,
     cfg = CompositeConfig(max_alpha=float(max_alpha), chunk=int(chunk),
                           tiles_per_group=int(tiles_per_group))
     acc, trans = composite(feats, binning.table, binning.counts, ox, oy, cfg)
-
     acc_img = _lanes_to_image(acc, grid, c)                                # [4, C, H, W]
     trans_img = _lanes_to_image(trans, grid, c)                            # [C, H, W]
-    color, alpha, depth, exp_depth = _finish(jnp.moveaxis(acc_img, 0, -1), trans_img,
-                                             background, dtype)
-    counts = binning.counts.reshape(c, grid.num_tiles)
-    return RenderResult(
-        color=color, alpha=alpha, depth=depth, expected_depth=exp_depth,
-        overflow=jnp.broadcast_to(binning.overflow, (c,)),
-        n_pairs=jnp.sum(counts, axis=1), max_tile_count=jnp.max(counts, axis=1))
+    return jnp.moveaxis(acc_img, 0, -1), trans_img, binning.counts, binning.overflow
+
+
+register_backend(Backend(
+    "native", _render_native, available=native.available, auto_platforms=("cpu",), priority=10,
+    unavailable_hint="the native CPU compositor could not be built (see the warning); use "
+                     "backend='xla'"))
+register_backend(Backend("xla", _render_xla, auto_platforms=("*",), priority=0))
 
 
 def render(means, quats, scales, opacities, sh, viewmat, K, height: int, width: int,

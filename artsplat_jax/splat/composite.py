@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 
 from artsplat_jax.splat.projection import ALPHA_THRESHOLD
-from artsplat_jax.splat.tiles import TILE, check_xla_backend
+from artsplat_jax.splat.tiles import TILE
 
 TRANSMITTANCE_THRESHOLD = 1e-4
 PIXELS = TILE * TILE
@@ -42,7 +42,6 @@ class CompositeConfig(NamedTuple):
     max_alpha: float
     chunk: int            # slots per gated chunk
     tiles_per_group: int  # tiles composited in lockstep under one gate
-    backend: str = "xla"  # "xla" only (see tiles.check_xla_backend); kept for a clear error
 
 
 def _lane_offsets(dtype):
@@ -204,11 +203,6 @@ def _backward_impl(feats, table, counts, ox, oy, t_final, last, g_acc, g_trans,
     return grads
 
 
-def _run_forward(feats, table, counts, ox, oy, cfg):
-    check_xla_backend("composite", cfg.backend)
-    return _forward_impl(feats, table, counts, ox, oy, cfg)
-
-
 @functools.partial(jax.custom_vjp, nondiff_argnums=(5,))
 def composite(feats, table, counts, ox, oy, cfg: CompositeConfig):
     """Composite per-tile sorted lists.
@@ -222,12 +216,12 @@ def composite(feats, table, counts, ox, oy, cfg: CompositeConfig):
     Returns:
       acc [F, nt, P] (sum of alpha T f), t_final [nt, P] (final transmittance).
     """
-    acc, trans, _ = _run_forward(feats, table, counts, ox, oy, cfg)
+    acc, trans, _ = _forward_impl(feats, table, counts, ox, oy, cfg)
     return acc, trans
 
 
 def _composite_fwd(feats, table, counts, ox, oy, cfg):
-    acc, trans, last = _run_forward(feats, table, counts, ox, oy, cfg)
+    acc, trans, last = _forward_impl(feats, table, counts, ox, oy, cfg)
     return (acc, trans), (feats, table, counts, ox, oy, trans, last)
 
 

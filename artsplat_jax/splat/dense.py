@@ -13,7 +13,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from artsplat_jax.splat.projection import ALPHA_THRESHOLD
+from artsplat_jax.splat.projection import ALPHA_THRESHOLD, EPS2D
 from artsplat_jax.splat.composite import TRANSMITTANCE_THRESHOLD
 from artsplat_jax.splat.api import (DEFAULT_MAX_ALPHA, RenderResult, _check_inputs, _finish,
                                        _project_all)
@@ -68,7 +68,7 @@ def _composite_dense(means2d, conics, opac, feats, height, width, max_alpha):
 def render_dense(means, quats, scales, opacities, sh, viewmat, K, height: int, width: int,
                  background=None, *, max_alpha: float = DEFAULT_MAX_ALPHA,
                  antialiased: bool = False, near: float = 0.01, far: float = 1e10,
-                 eps2d: float = 0.3, sh_degree: int | None = None, **unused) -> RenderResult:
+                 eps2d: float = EPS2D, sh_degree: int | None = None, **unused) -> RenderResult:
     """Dense twin of `render` for one camera (viewmat [4, 4], K [3, 3]); same outputs.
 
     Buffer arguments of `render` (capacity, tile_capacity, chunk, ...) are accepted and ignored.

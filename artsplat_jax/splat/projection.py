@@ -17,6 +17,12 @@ import jax.numpy as jnp
 ALPHA_THRESHOLD = 1.0 / 255.0   # gsplat / INRIA: skip a pair whose alpha is below this
 GAUSSIAN_EXTEND = 3.33          # sigma extent cap of the screen box (gsplat >= 1.5)
 MIN_COMPENSATION = 0.005        # floor of the antialiasing opacity compensation
+# Low-pass dilation added to the 2D covariance, px^2: gsplat's default, what AnySplat trained
+# with (so what predicted Gaussians expect). The one default of every rasterizer entry point.
+EPS2D = 0.3
+# The Jacobian's view directions are clipped to the field of view widened by this fraction of
+# the half-FOV tangent on each side (gsplat; the native twin's kClampMargin).
+CLAMP_MARGIN = 0.3
 
 
 class Projected(NamedTuple):
@@ -54,7 +60,7 @@ def covariance_3d(quats: jnp.ndarray, scales: jnp.ndarray) -> jnp.ndarray:
 def project_gaussians(means: jnp.ndarray, quats: jnp.ndarray, scales: jnp.ndarray,
                       opacities: jnp.ndarray, viewmat: jnp.ndarray, K: jnp.ndarray,
                       width: int, height: int, *, near: float = 0.01, far: float = 1e10,
-                      eps2d: float = 0.3, antialiased: bool = False) -> Projected:
+                      eps2d: float = EPS2D, antialiased: bool = False) -> Projected:
     """Project Gaussians into one pinhole camera.
 
     Args:
@@ -81,8 +87,9 @@ def project_gaussians(means: jnp.ndarray, quats: jnp.ndarray, scales: jnp.ndarra
     # EWA Jacobian with the direction clamped to 1.3x the field of view (gsplat/INRIA), which
     # keeps far-off-screen splats from blowing up; the clamped component gets no gradient.
     tanx, tany = 0.5 * width / fx, 0.5 * height / fy
-    xz = jnp.clip(t[:, 0] / tz_s, -(cx / fx + 0.3 * tanx), (width - cx) / fx + 0.3 * tanx)
-    yz = jnp.clip(t[:, 1] / tz_s, -(cy / fy + 0.3 * tany), (height - cy) / fy + 0.3 * tany)
+    m = CLAMP_MARGIN
+    xz = jnp.clip(t[:, 0] / tz_s, -(cx / fx + m * tanx), (width - cx) / fx + m * tanx)
+    yz = jnp.clip(t[:, 1] / tz_s, -(cy / fy + m * tany), (height - cy) / fy + m * tany)
     zero = jnp.zeros_like(tz_s)
     jac = jnp.stack([
         jnp.stack([fx / tz_s, zero, -fx * xz / tz_s], -1),

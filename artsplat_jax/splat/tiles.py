@@ -95,29 +95,17 @@ class Binning(NamedTuple):
     overflow: jnp.ndarray     # [] bool: n_pairs > capacity or max(counts) > tile_capacity
 
 
-def check_xla_backend(fn: str, backend: str) -> None:
-    """The building blocks (`bin_instances`, `composite.composite`) are the XLA kernels only;
-    their `backend` argument is kept so that a caller asking for "native" is told where to go."""
-    if backend != "xla":
-        raise ValueError(
-            f"splat.{fn}: backend={backend!r} is not supported; this building block is the XLA "
-            f"kernel only (backend='xla'). The native CPU kernels run the whole pipeline "
-            f"(projection, binning, compositing; splat/cpu.py): use "
-            f"splat.render_views(..., backend='native') or splat.render(..., backend='native').")
-
-
 def bin_instances(rects: jnp.ndarray, depths: jnp.ndarray, grid: TileGrid, capacity: int,
-                  tile_capacity: int, backend: str = "xla") -> Binning:
+                  tile_capacity: int) -> Binning:
     """Bin instances into depth-sorted per-tile lists with static buffer sizes.
 
     Args:
       rects [C, N, 4] int32 from `tile_rects`; depths [C, N] camera z (sort key).
       capacity: static number of pair slots; tile_capacity: static per-tile list length.
-      backend: "xla" only (prefix sum + one `lax.sort` of the pair buffer). The native CPU
-      binning (CSR lists, same truncation and `overflow`) is part of
-      `render_views(..., backend="native")`.
+    The XLA kernel (prefix sum + one `lax.sort` of the pair buffer). The native CPU binning
+    (CSR lists, same truncation and `overflow`) is internal to the "native" backend
+    (splat/cpu.py), reached through `render_views(..., backend="native")`.
     """
-    check_xla_backend("bin_instances", backend)
     c, n = rects.shape[:2]
     nt = grid.num_tiles
     sentinel = c * n
