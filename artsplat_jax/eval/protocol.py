@@ -24,11 +24,13 @@ from typing import Callable
 import numpy as np
 
 from artsplat_jax.eval.matching import JointSpec, match_parts
-from artsplat_jax.eval.meshing import density_mesh, sample_surface, tsdf_fusion
+from artsplat_jax.eval.meshing import sample_surface, tsdf_fusion
 from artsplat_jax.eval.metrics import chamfer, psnr, ssim
+from artsplat_jax.geometry.surfaces import density_mesh
 from artsplat_jax.infer.articulate import articulate_to
 from artsplat_jax.infer.reconstruction import Reconstruction
 from artsplat_jax.infer.rendering import render_gaussians
+from artsplat_jax.splat import EPS2D
 
 __all__ = ["EvalConfig", "gt_joints", "evaluate_reconstruction", "evaluate_split", "aggregate",
            "METRICS"]
@@ -93,7 +95,7 @@ def _part_points(recon: Reconstruction, g: dict, state: int, cams, cfg: EvalConf
 
 
 def evaluate_reconstruction(recon: Reconstruction, example: dict,
-                            cfg: EvalConfig = EvalConfig(), eps2d: float = 0.3,
+                            cfg: EvalConfig = EvalConfig(), eps2d: float = EPS2D,
                             gt_meshes: Callable | None = None) -> dict:
     """Metrics of one reconstruction against its eval example (see module docstring).
 
