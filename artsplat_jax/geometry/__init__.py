@@ -13,6 +13,7 @@ from artsplat_jax.geometry.camera import (camera_centers, compose_extrinsics,
                                           pixel_grid, pose_encoding_to_extri_intri,
                                           project_points, to_homogeneous, transform_points,
                                           unproject_depth, vggt_to_pixel_center_K)
+from artsplat_jax.geometry.parts import gaussians_to_state, part_joints, part_means
 from artsplat_jax.geometry.lines import (axis_angle_error_deg, closest_point_on_line,
                                          line_distance, perpendicular_distance, plucker)
 from artsplat_jax.geometry.quaternion import (quat_conjugate, quat_from_axis_angle,
@@ -22,7 +23,7 @@ from artsplat_jax.geometry.rotation import rodrigues, skew
 
 __all__ = [
     "STATIC", "REVOLUTE", "PRISMATIC", "articulate",
-    "axis_angle_error_deg", "camera_centers", "closest_point_on_line", "compose_extrinsics",
+    "axis_angle_error_deg", "camera_centers", "gaussians_to_state", "part_joints", "part_means", "closest_point_on_line", "compose_extrinsics",
     "depth_to_camera_points", "extri_intri_to_pose_encoding", "invert_extrinsics",
     "line_distance", "normalize_to_first_camera", "perpendicular_distance", "pixel_grid",
     "plucker", "pose_encoding_to_extri_intri", "project_points", "quat_conjugate",

@@ -11,20 +11,8 @@ states we average over all state pairs (s < s'); for S = 2 this is exactly the p
 import jax.numpy as jnp
 
 from artsplat_jax.geometry import safe_norm
+from artsplat_jax.geometry.parts import part_means  # noqa: F401 (also re-exported by losses)
 from artsplat_jax.losses._masked import field
-
-
-def part_means(values, part, mask, num_parts):
-  """Per-state, per-part mean of per-pixel values.
-
-  values: [S, V, H, W, C]; part: [S, V, H, W] int (-1 bg); mask: [S, V, H, W] bool;
-  num_parts: K (labels 0..K-1). Returns (means [S, K, C], counts [S, K]); means are 0 where a
-  part has no pixel in a state.
-  """
-  onehot = ((part[..., None] == jnp.arange(num_parts)) & mask[..., None]).astype(values.dtype)
-  counts = jnp.sum(onehot, axis=(1, 2, 3))
-  sums = jnp.einsum("svhwk,svhwc->skc", onehot, values)
-  return sums / jnp.maximum(counts, 1.0)[..., None], counts
 
 
 def consistency_loss(preds, batch, cfg):

@@ -3,7 +3,7 @@
   L_rgb = MSE + λ_lpips · LPIPS(VGG16),  λ_lpips = 0.1 (paper).
 
 Stage 2 (DESIGN decision 4, AnySplat §7.7): for every state s*, all S·V·H·W per-pixel Gaussians
-are moved to s* by GT part labels (`train.articulate.gaussians_to_state`) and rendered at the V
+are moved to s* by GT part labels (`geometry.parts.gaussians_to_state`) and rendered at the V
 input views of s* with the *predicted* cameras; the renders are compared with the V input images
 of s*. The intrinsics get VGGT's integer-pixel convention converted to the rasterizer's
 pixel-centre one (`geometry.vggt_to_pixel_center_K`), since the means were unprojected with it.
@@ -46,7 +46,7 @@ def render_states(preds, batch, cfg):
   it as `rgb_overflow` so a too-small bucket never goes unnoticed).
   """
   from artsplat_jax.splat import render_views  # the rasterizer is only needed in stage 2
-  from artsplat_jax.train.articulate import gaussians_to_state
+  from artsplat_jax.geometry.parts import gaussians_to_state
 
   g = field(preds, "gaussians")
   jmap = field(preds, "joint_map")

@@ -1,64 +1,7 @@
-"""Stage-2 articulation of predicted Gaussians by ground-truth part labels (DESIGN decision 4).
+"""Stage-2 articulation of predicted Gaussians by ground-truth part labels: the functions live
+in `geometry.parts` (pure jnp, importable by losses without an upward edge); this module keeps
+the old import path working."""
 
-During training the parts are known: pixel n carries the GT part label p_n (-1 background,
-0 static base, k >= 1 moving part k) and part k's GT joint type. Everything that moves a part
-is *predicted* and therefore receives gradient from the rendering loss:
-  axis_p, pivot_p = mean of the invariant joint-map predictions over part p's pixels in all
-                    states (the axis is re-normalized safely);
-  v̄_p^(s)        = mean of θ (revolute) or d (prismatic) over part p's pixels in state s.
-A Gaussian born in state s_n is moved to state s* by Δ = v̄_p^(s*) − v̄_p^(s_n) with the paper's
-articulation transform (`geometry.articulate`). Background and base Gaussians do not move; a
-part that is not visible in s* or in s_n has no defined v̄ there and does not move either.
-"""
+from artsplat_jax.geometry.parts import gaussians_to_state, part_joints, part_means
 
-import jax
-import jax.numpy as jnp
-
-from artsplat_jax.geometry import PRISMATIC, REVOLUTE, articulate, safe_normalize
-from artsplat_jax.losses.consistency import part_means
-
-
-def part_joints(joint_map, part, mask, joint_type):
-  """Part-level joints from the per-pixel joint map and GT part labels.
-
-  Args:
-    joint_map: [S, V, H, W, 11] predicted joint map (canonical normalized frame).
-    part: [S, V, H, W] int32 GT part labels; mask: [S, V, H, W] bool foreground.
-    joint_type: [K] int32 GT joint type per part row (row 0 = base).
-
-  Returns:
-    dict: axis [K, 3] unit (0 for absent parts), pivot [K, 3], value [S, K] (θ rad for revolute,
-    d normalized units for prismatic, 0 otherwise), present [S, K] bool.
-  """
-  k = joint_type.shape[-1]
-  means, counts = part_means(joint_map.astype(jnp.float32), part, mask, k)  # [S,K,11], [S,K]
-  tot = jnp.sum(counts, axis=0)                                               # [K]
-  inv = jnp.einsum("sk,skc->kc", counts, means[..., 3:9]) / jnp.maximum(tot, 1.0)[:, None]
-  value = jnp.where(joint_type == REVOLUTE, means[..., 9],
-                    jnp.where(joint_type == PRISMATIC, means[..., 10], 0.0))
-  return dict(axis=safe_normalize(inv[:, 0:3]), pivot=inv[:, 3:6], value=value,
-              present=counts > 0)
-
-
-def gaussians_to_state(means, quats, joint_map, part, mask, joint_type, target):
-  """Move every state's per-pixel Gaussians to articulation state `target`.
-
-  Args:
-    means: [S, V, H, W, 3] Gaussian centres (canonical normalized); quats: [S, V, H, W, 4] wxyz.
-    joint_map, part, mask, joint_type: as in `part_joints`.
-    target: int (static) or int32 [] index of the target state s*.
-
-  Returns:
-    (means' [S, V, H, W, 3], quats' [S, V, H, W, 4]).
-  """
-  pj = part_joints(joint_map, part, mask, joint_type)
-  n_states = means.shape[0]
-  lbl = jnp.clip(part, 0, None)                               # bg -> row 0 (static) below
-  moving = (part >= 1) & (joint_type[lbl] > 0)
-  state_of = jnp.arange(n_states).reshape((n_states,) + (1,) * (part.ndim - 1))
-  v_src = pj["value"][state_of, lbl]                          # [S, V, H, W]
-  v_tgt = pj["value"][target][lbl]
-  ok = moving & pj["present"][state_of, lbl] & pj["present"][target][lbl]
-  delta = jnp.where(ok, v_tgt - v_src, 0.0)
-  jtype = jnp.where(ok, joint_type[lbl], 0)
-  return articulate(means, quats, jtype, pj["axis"][lbl], pj["pivot"][lbl], delta)
+__all__ = ["gaussians_to_state", "part_joints", "part_means"]
