@@ -23,7 +23,7 @@ from artsplat_jax.model.config import ModelConfig
 from artsplat_jax.model.csa import CrossStateAttention
 from artsplat_jax.model.heads.camera import CameraHead
 from artsplat_jax.model.heads.dpt import activate_depth, activate_points, dpt_head_from_cfg
-from artsplat_jax.model.heads.gaussian import GaussianHead, activate_gaussians
+from artsplat_jax.model.heads.gaussian import GaussianHead
 from artsplat_jax.model.heads.joint import JointHead
 from artsplat_jax.model.layers import AbstractRngs, NumpyRngs
 
@@ -143,9 +143,7 @@ class ArtSplat(nnx.Module):
     g_raw = merge = gauss = None
     if self.gaussian_param_head is not None:
       raw = dense(self.gaussian_param_head, lambda m, t, im: m(t, im, ps), tok, flat)
-      raw = raw.astype(jnp.float32)
-      g_raw, merge = raw[..., :cfg.raw_gs_dim], raw[..., cfg.raw_gs_dim]
-      act = activate_gaussians(g_raw, cfg.sh_degree)
+      g_raw, merge, act = self.gaussian_param_head.outputs(raw)
       gauss = Gaussians(means=sv(points), quats=sv(act["quats"]), scales=sv(act["scales"]),
                         opacities=sv(act["opacities"]), sh=sv(act["sh"]))
 

@@ -205,3 +205,19 @@ class ModelConfig:
     )
     base.update(overrides)
     return cls(**base)
+
+  @classmethod
+  def anysplat_tiny_fixture(cls, **overrides) -> "ModelConfig":
+    """The dims of the golden AnySplat Gaussian-head fixture (tests/fixtures/anysplat_tiny):
+    tokens 128 wide (aggregator width 64, 4 layers, all read), DPT 32 features, out
+    (16, 32, 64, 64), Gaussian-head hidden width 16 (= features // 2, see its SOURCE.md), SH
+    degree 4, state tokens off (patch tokens start at 5). Only the Gaussian head is pinned."""
+    base = dict(
+        img_size=56, embed_dim=64, depth=4, num_heads=4, patch_embed="conv",
+        camera_trunk_depth=1, camera_num_heads=4, dpt_features=32,
+        dpt_out_channels=(16, 32, 64, 64), intermediate_layer_idx=(0, 1, 2, 3),
+        gs_head_features_2=16, sh_degree=4, use_state_tokens=False, use_csa=False,
+        use_joint_head=False, csa_num_heads=4, lora_rank=0, trainable_groups=ALL_GROUPS,
+    )
+    base.update(overrides)
+    return cls(**base)

@@ -5,9 +5,17 @@ conv of the raw [0, 1] RGB) (`input_merger.0`), + 0.1·sincos pos-embed, `output
 [3×3 -> hidden, ReLU, 1×1 -> 83 + 1]. Output is raw (AnySplat never applies its activation
 arguments): channels [0] opacity logit, [1:4] scale, [4:8] rotation xyzw, [8:83] SH colour-major
 (R's 25, G's 25, B's 25), [83] voxel-merge confidence logit.
+
+API: `GaussianHead.__call__` -> raw output (what the model maps over frame chunks);
+`GaussianHead.outputs(raw)` / `gaussian_outputs(raw, degree)` -> `GaussianOutputs(raw Gaussian
+channels, merge confidence, activated Gaussians)`: the one place that splits the 83 | 1
+channels and activates them (the model and tests/test_anysplat_golden.py both call it).
+Pinned to AnySplat's own PyTorch head by tests/fixtures/anysplat_tiny (every stage).
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -31,17 +39,54 @@ class GaussianHead(DPTHead):
                      dtype=cfg.head_dtype, param_dtype=cfg.param_dtype)
     kw = dict(rngs=rngs, dtype=cfg.head_dtype, param_dtype=cfg.param_dtype)
     self.input_merger = nnx.List([Conv2d(3, F2, 7, padding=3, **kw), ReLU()])
+    self.sh_degree = cfg.sh_degree
 
-  def __call__(self, tokens, images, patch_start: int):
-    """tokens: aggregator outputs [N, P, 2C]; images [N, H, W, 3] in [0, 1] (not normalized).
-    -> raw [N, H, W, 84]."""
+  def __call__(self, tokens, images, patch_start: int, *, return_stages: bool = False):
+    """tokens: aggregator outputs {layer index: [N, P, 2C]} (or a list by layer); images
+    [N, H, W, 3] in [0, 1] (not normalized). -> raw [N, H, W, 3(deg+1)² + 8 + 1] (84 at
+    degree 4), or (raw, stages) with `return_stages`: the intermediate maps, channels last,
+    named as the AnySplat fixture's `stage/*` keys (reassemble/j = resize_layers.j outputs,
+    fused = output_conv1 output, merger = input_merger output, pre_conv2 = output_conv2 input).
+    """
     H, W = images.shape[1], images.shape[2]
-    out = self.features(tokens, patch_start, H, W)
-    merged = images.astype(out.dtype)
+    maps = self.reassemble(tokens, patch_start, H, W)
+    fused = self.scratch.fuse(self.scratch.project(maps))
+    merged = images.astype(fused.dtype)
     for m in self.input_merger:
       merged = m(merged)
-    out = add_pos_embed(out + merged, W, H)
-    return self.scratch.decode(out)
+    x = add_pos_embed(resize_bilinear_align_corners(fused, (H, W)) + merged, W, H)
+    raw = self.scratch.decode(x)
+    if not return_stages:
+      return raw
+    stages = {f"reassemble/{j}": r for j, r in enumerate(maps)}
+    stages.update(fused=fused, merger=merged, pre_conv2=x)
+    return raw, stages
+
+  def outputs(self, raw) -> "GaussianOutputs":
+    """Raw head output [..., raw_gs_dim + 1] -> `GaussianOutputs` (see `gaussian_outputs`)."""
+    return gaussian_outputs(raw, self.sh_degree)
+
+
+class GaussianOutputs(NamedTuple):
+  """What the Gaussian head gives the model, leading dims as its input.
+
+  raw [..., 3(deg+1)² + 8] float32 Gaussian channels (opacity logit, scale, rotation xyzw, SH);
+  merge_conf [...] float32 voxel-merge confidence logit (no activation, as AnySplat);
+  gaussians: `activate_gaussians(raw, degree)` (opacities, scales, quats wxyz, sh [..., K, 3]).
+  """
+  raw: jnp.ndarray
+  merge_conf: jnp.ndarray
+  gaussians: dict
+
+
+def gaussian_outputs(raw, degree: int) -> GaussianOutputs:
+  """Split the head's raw output [..., 3(deg+1)² + 9] into the Gaussian channels and the last
+  (merge confidence) channel, and activate the Gaussians (AnySplat's encoder glue:
+  `feats, conf = out[..., :83], out[..., 83]`, then the adapter)."""
+  raw = raw.astype(jnp.float32)
+  g_raw = raw[..., :-1]
+  return GaussianOutputs(raw=g_raw, merge_conf=raw[..., -1],
+                         gaussians=activate_gaussians(g_raw, degree))
 
 
 def sh_mask(degree: int) -> np.ndarray:
@@ -59,8 +104,11 @@ def activate_gaussians(raw, degree: int):
   devs, normalized world units), quats [..., 4] wxyz = f4:8/(|f4:8| + 1e-8) reordered from xyzw,
   sh [..., K, 3] = f8: reshaped colour-major (3, K), times sh_mask, transposed; K = (deg+1)²).
   """
-  raw = raw.astype(jnp.float32)
   K = (degree + 1) ** 2
+  if raw.shape[-1] != 8 + 3 * K:
+    raise ValueError(f"activate_gaussians: raw has {raw.shape[-1]} channels; SH degree {degree} "
+                     f"needs 1 + 3 + 4 + 3·{K} = {8 + 3 * K}")
+  raw = raw.astype(jnp.float32)
   opac = jax.nn.sigmoid(raw[..., 0])
   scales = jnp.minimum(0.001 * jax.nn.softplus(raw[..., 1:4]), 0.3)
   q = raw[..., 4:8]
