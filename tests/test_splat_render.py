@@ -7,7 +7,7 @@ import pytest
 
 from artsplat_jax import splat
 from artsplat_jax.splat.scenes import frustum_scene, orbit_viewmat
-from artsplat_jax.splat.composite import CompositeConfig, composite
+from artsplat_jax.splat.composite import CompositeConfig
 from artsplat_jax.splat.tiles import bin_instances, tile_grid, tile_counts, tile_rects
 from artsplat_jax.splat.projection import project_gaussians
 
