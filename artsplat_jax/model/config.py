@@ -13,7 +13,8 @@ from typing import Tuple
 
 # Parameter groups, by path. Each rule is (group, regex matched with re.search against the
 # '/'-joined parameter path). Rules must be mutually exclusive: `param_groups` raises if a
-# parameter matches zero or several rules (tests/test_model_groups.py proves coverage).
+# parameter matches zero or several rules (coverage: test_every_param_in_exactly_one_group in
+# tests/test_model_params.py).
 # LoRA adapters live inside aggregator / DINO Linear layers, so the LoRA rule is the only one
 # that matches a 'lora_' leaf and the others exclude it.
 DEFAULT_GROUP_RULES: Tuple[Tuple[str, str], ...] = (
@@ -201,6 +202,22 @@ class ModelConfig:
         use_gaussian_head=False,
         use_csa=False, gs_head_features_2=32, csa_num_heads=4, lora_rank=0,
         trainable_groups=ALL_GROUPS,
+    )
+    base.update(overrides)
+    return cls(**base)
+
+  @classmethod
+  def anysplat_tiny_fixture(cls, **overrides) -> "ModelConfig":
+    """The dims of the golden AnySplat Gaussian-head fixture (tests/fixtures/anysplat_tiny):
+    tokens 128 wide (aggregator width 64, 4 layers, all read), DPT 32 features, out
+    (16, 32, 64, 64), Gaussian-head hidden width 16 (= features // 2, see its SOURCE.md), SH
+    degree 4, state tokens off (patch tokens start at 5). Only the Gaussian head is pinned."""
+    base = dict(
+        img_size=56, embed_dim=64, depth=4, num_heads=4, patch_embed="conv",
+        camera_trunk_depth=1, camera_num_heads=4, dpt_features=32,
+        dpt_out_channels=(16, 32, 64, 64), intermediate_layer_idx=(0, 1, 2, 3),
+        gs_head_features_2=16, sh_degree=4, use_state_tokens=False, use_csa=False,
+        use_joint_head=False, csa_num_heads=4, lora_rank=0, trainable_groups=ALL_GROUPS,
     )
     base.update(overrides)
     return cls(**base)
