@@ -18,6 +18,10 @@ import jax.numpy as jnp
 import numpy as np
 from flax import nnx
 
+# The attention implementations (XLA reference twin, blockwise CPU version, cuDNN / splash) and
+# the one place that chooses between them live in model/attention.py; re-exported for callers.
+from artsplat_jax.model.attention import attention_reference, dot_product_attention  # noqa: F401
+
 
 def as_dtype(name) -> jnp.dtype:
   """'float32' / 'bfloat16' / a dtype -> jnp dtype."""
@@ -215,42 +219,6 @@ def apply_rope_2d(x, pos, base: float):
     return t * cos + rot * sin
 
   return jnp.concatenate([rot1d(x[..., :d], pos[:, 0]), rot1d(x[..., d:], pos[:, 1])], -1)
-
-
-# ------------------------------------------------------------------------------ attention
-def dot_product_attention(q, k, v, *, mask=None, q_chunk: int = 0):
-  """Softmax attention, scale 1/sqrt(d), logits and softmax in fp32.
-
-  q [B, h, Tq, d], k/v [B, h, Tk, d], mask broadcastable to [B, h, Tq, Tk] (True = attend).
-  With q_chunk > 0 and Tq > q_chunk, queries are processed in checkpointed chunks so the logits
-  never exceed [B, h, q_chunk, Tk] (forward and backward); the result is identical.
-  -> [B, h, Tq, d] in v's dtype.
-  """
-  scale = 1.0 / math.sqrt(q.shape[-1])
-
-  def core(qc, mc):
-    s = jnp.einsum("bhqd,bhkd->bhqk", qc, k, preferred_element_type=jnp.float32) * scale
-    if mc is not None:
-      s = jnp.where(mc, s, jnp.finfo(jnp.float32).min)
-    p = jax.nn.softmax(s, axis=-1)
-    return jnp.einsum("bhqk,bhkd->bhqd", p.astype(v.dtype), v)
-
-  Tq = q.shape[-2]
-  if not q_chunk or Tq <= q_chunk:
-    return core(q, mask)
-  n = -(-Tq // q_chunk)
-  pad = n * q_chunk - Tq
-  qp = jnp.pad(q, ((0, 0), (0, 0), (0, pad), (0, 0)))
-  qs = jnp.moveaxis(qp.reshape(q.shape[:2] + (n, q_chunk, q.shape[-1])), 2, 0)
-  if mask is not None:
-    m = jnp.broadcast_to(mask, q.shape[:2] + (Tq, k.shape[-2]))
-    m = jnp.pad(m, ((0, 0), (0, 0), (0, pad), (0, 0)), constant_values=True)
-    ms = jnp.moveaxis(m.reshape(q.shape[:2] + (n, q_chunk, k.shape[-2])), 2, 0)
-    out = jax.lax.map(jax.checkpoint(lambda a: core(a[0], a[1])), (qs, ms))
-  else:
-    out = jax.lax.map(jax.checkpoint(lambda a: core(a, None)), qs)
-  out = jnp.moveaxis(out, 0, 2).reshape(q.shape[:2] + (n * q_chunk, v.shape[-1]))
-  return out[:, :, :Tq]
 
 
 class Attention(nnx.Module):
