@@ -1,9 +1,18 @@
-"""Model benchmarks: tiny forward time, and compile-only memory of the full config.
+"""Model benchmarks: tiny forward time, the VGGT-size CPU forward and its components against
+VGGT's own PyTorch figures, and compile-only memory of the full config.
 
   python benchmarks/model.py tiny          # jitted forward of ModelConfig.tiny() on 8 × 112²
+  python benchmarks/model.py components --size 224   # per-component table (min of --repeats)
+  python benchmarks/model.py forward --size 224      # full VGGT-size forward, fp32, 8 frames
   python benchmarks/model.py full-infer    # full config, 8 × 448², bf16 compute + bf16 weights
   python benchmarks/model.py full-train    # full config LoRA train step (AdamW), bf16, remat
-  python benchmarks/model.py all
+  python benchmarks/model.py all           # tiny, full-infer, full-train
+
+`components` and `forward` time the model issue 16 compared with VGGT's PyTorch code: VGGT-1B
+dimensions with ArtSplat's extras off (no state tokens, CSA, joint or Gaussian head, no LoRA),
+camera + depth + point heads, random weights, fp32, 8 frames (1,190,596,120 parameters, the
+same count as VGGT-1B). TORCH_MS holds that issue's PyTorch figures (2-core box, 2026-12-16) as
+the reference column. Run them under /work/logs/quiet.sh.
 
 Memory numbers come from `jax.jit(f).lower(*ShapeDtypeStructs).compile().memory_analysis()`:
 nothing is allocated, the reported peak is arguments + outputs + temporaries − aliased (donated)
@@ -16,9 +25,13 @@ import argparse
 import dataclasses
 import os
 import platform
+import sys
 import time
+from pathlib import Path
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# Measure the checkout this file is in (not whichever artsplat_jax is installed).
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -29,6 +42,140 @@ from artsplat_jax.model import (ModelConfig, abstract_init, apply, init,  # noqa
                                 trainable_mask)
 
 GB = 1024 ** 3
+
+# VGGT's PyTorch code on a 2-core box (issue 16, 2026-12-16): ms, min of 5 (components, 224²)
+# and min of 3 (full forwards).
+TORCH_MS = {
+    ("frame block", 224): 378, ("DINO block", 224): 355, ("global block", 224): 501,
+    ("global attention core", 224): 133, ("one DPT head", 224): 3095,
+    ("camera head", 224): 484, ("forward", 224): 36000, ("forward", 448): 221500,
+}
+
+
+def vggt_config(**overrides) -> ModelConfig:
+  """VGGT-1B as ModelConfig: ArtSplat's extras off, point head on, fp32, heads on all frames at
+  once (VGGT's frames_chunk_size 8 covers the 8 benchmark frames)."""
+  base = dict(use_state_tokens=False, use_csa=False, use_joint_head=False,
+              use_gaussian_head=False, use_point_head=True, lora_rank=0, head_frames_chunk=0)
+  base.update(overrides)
+  return ModelConfig.full(**base)
+
+
+def _min_time(f, args, repeats):
+  """(seconds of the first call, incl. compile; min over `repeats` further calls)."""
+  t0 = time.perf_counter()
+  jax.block_until_ready(f(*args))
+  first = time.perf_counter() - t0
+  times = []
+  for _ in range(repeats):
+    t0 = time.perf_counter()
+    jax.block_until_ready(f(*args))
+    times.append(time.perf_counter() - t0)
+  return first, min(times)
+
+
+def _legacy_chunked_attention(q, k, v, q_chunk=2048):
+  """The attention core before issue 16 (queries padded to a multiple of a fixed 2,048-row
+  chunk, checkpointed lax.map over chunks of all heads), kept for the "before" row."""
+  import math
+  scale = 1.0 / math.sqrt(q.shape[-1])
+
+  def core(qc):
+    s = jnp.einsum("bhqd,bhkd->bhqk", qc, k, preferred_element_type=jnp.float32) * scale
+    return jnp.einsum("bhqk,bhkd->bhqd", jax.nn.softmax(s, axis=-1).astype(v.dtype), v)
+
+  Tq = q.shape[-2]
+  if Tq <= q_chunk:
+    return core(q)
+  n = -(-Tq // q_chunk)
+  qp = jnp.pad(q, ((0, 0), (0, 0), (0, n * q_chunk - Tq), (0, 0)))
+  qs = jnp.moveaxis(qp.reshape(q.shape[:2] + (n, q_chunk, q.shape[-1])), 2, 0)
+  out = jax.lax.map(jax.checkpoint(core), qs)
+  return jnp.moveaxis(out, 0, 2).reshape(q.shape[:2] + (n * q_chunk, v.shape[-1]))[:, :, :Tq]
+
+
+def bench_components(size=224, frames=8, repeats=5, only=None) -> list:
+  """Per-component min wall times (ms) of the VGGT-size model at `frames` × size²."""
+  from flax import nnx
+  from artsplat_jax.model.attention import attention_reference, dot_product_attention
+  from artsplat_jax.model.heads.camera import CameraHead
+  from artsplat_jax.model.heads.dpt import dpt_head_from_cfg
+  from artsplat_jax.model.layers import Block, NumpyRngs, rope_positions
+
+  cfg = vggt_config()
+  C, h = cfg.embed_dim, size // cfg.patch_size
+  P = cfg.num_special_tokens + h * h
+  rngs = NumpyRngs(0)
+  rng = np.random.default_rng(0)
+  pos = rope_positions(h, h, cfg.num_special_tokens)
+  pos_g = np.tile(pos, (frames, 1))
+  blk = dict(rngs=rngs, mlp_ratio=cfg.mlp_ratio, norm_eps=1e-5, init_values=cfg.init_values,
+             qk_norm=cfg.qk_norm, rope_freq=cfg.rope_freq, q_chunk=cfg.attn_q_chunk)
+
+  def module_fn(mod, call):
+    gd, st = nnx.split(mod)
+    return jax.jit(lambda st, *x: call(nnx.merge(gd, st), *x)), st
+
+  def arr(*shape):
+    return jnp.asarray(rng.standard_normal(shape).astype(np.float32))
+
+  rows = []
+
+  def add(name, f, args, note=""):
+    if only and name not in only:
+      return
+    first, best = _min_time(f, args, repeats)
+    ref = TORCH_MS.get((name, size))
+    rows.append(dict(component=name, jax_ms=round(best * 1e3, 1), torch_ms=ref,
+                     ratio=(round(best * 1e3 / ref, 2) if ref else None),
+                     first_call_s=round(first, 1), note=note))
+    print(rows[-1], flush=True)
+
+  x = arr(frames, P, C)
+  f, st = module_fn(Block(C, cfg.num_heads, **blk), lambda m, x: m(x, pos=pos))
+  add("frame block", f, (st, x))
+  dino = Block(C, cfg.dino_num_heads, rngs=rngs, mlp_ratio=cfg.dino_mlp_ratio, norm_eps=1e-6,
+               init_values=1.0)
+  f, st = module_fn(dino, lambda m, x: m(x))
+  add("DINO block", f, (st, arr(frames, 1 + cfg.dino_num_register_tokens + h * h, C)))
+  f, st = module_fn(Block(C, cfg.num_heads, **blk), lambda m, x: m(x, pos=pos_g))
+  add("global block", f, (st, x.reshape(1, frames * P, C)))
+  hd = C // cfg.num_heads
+  q, k, v = (arr(1, cfg.num_heads, frames * P, hd) for _ in range(3))
+  add("global attention core", jax.jit(lambda q, k, v: dot_product_attention(q, k, v)),
+      (q, k, v), "model/attention.py as selected")
+  add("global attention core, reference (unchunked)", jax.jit(attention_reference), (q, k, v))
+  add("global attention core, before (padded 2048 chunks)", jax.jit(_legacy_chunked_attention),
+      (q, k, v))
+  tokens = {i: arr(frames, P, 2 * C) for i in cfg.intermediate_layer_idx}
+  H = W = size
+  ps = cfg.num_special_tokens
+  f, st = module_fn(dpt_head_from_cfg(cfg, 2, cfg.depth_head_features_2, rngs),
+                    lambda m, t: m(t, ps, H, W))
+  add("one DPT head", f, (st, tokens))
+  cam = CameraHead(dim_in=2 * C, trunk_depth=cfg.camera_trunk_depth,
+                   num_heads=cfg.camera_num_heads, mlp_ratio=cfg.mlp_ratio,
+                   init_values=cfg.init_values, rngs=rngs)
+  f, st = module_fn(cam, lambda m, t: m(t, cfg.camera_iterations))
+  add("camera head", f, (st, arr(frames, 2 * C)))
+  return rows
+
+
+def bench_forward(size=224, frames=8, repeats=2) -> dict:
+  """Full jitted forward of the VGGT-size model (vggt_config), frames × size², fp32."""
+  cfg = vggt_config()
+  t0 = time.perf_counter()
+  graphdef, params = init(cfg, 0)
+  init_s = time.perf_counter() - t0
+  n = sum(int(np.prod(v.shape)) for v in jax.tree.leaves(params))
+  x = jax.random.uniform(jax.random.key(0), (1, frames, size, size, 3))
+  f = jax.jit(lambda p, im: apply(graphdef, p, im).depth)
+  first, best = _min_time(f, (params, x), repeats)
+  ref = TORCH_MS.get(("forward", size))
+  return dict(size=size, frames=frames, params=n, init_s=round(init_s, 1),
+              first_call_s=round(first, 1), min_s=round(best, 2), repeats=repeats,
+              torch_s=(ref / 1e3 if ref else None),
+              ratio=(round(best * 1e3 / ref, 3) if ref else None))
 
 
 def _mem(compiled) -> dict:
@@ -120,10 +267,24 @@ def bench_full_train(S=2, V=4, size=448) -> dict:
 
 def main(argv=None):
   ap = argparse.ArgumentParser()
-  ap.add_argument("what", choices=["tiny", "full-infer", "full-train", "all"])
+  ap.add_argument("what", choices=["tiny", "components", "forward", "full-infer", "full-train",
+                                   "all"])
+  ap.add_argument("--size", type=int, default=224, help="components / forward: image side")
+  ap.add_argument("--repeats", type=int, default=0,
+                  help="components / forward: timed calls after the first (min reported); "
+                       "default 5 / 2")
+  ap.add_argument("--only", default="", help="components: comma-separated names to run")
   args = ap.parse_args(argv)
   print(f"backend={jax.default_backend()} devices={jax.devices()} cpus={os.cpu_count()} "
-        f"python={platform.python_version()} jax={jax.__version__}")
+        f"python={platform.python_version()} jax={jax.__version__} "
+        f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}")
+  if args.what == "components":
+    bench_components(args.size, repeats=args.repeats or 5,
+                     only=[o for o in args.only.split(",") if o] or None)
+    return
+  if args.what == "forward":
+    print("forward", bench_forward(args.size, repeats=args.repeats or 2), flush=True)
+    return
   todo = ["tiny", "full-infer", "full-train"] if args.what == "all" else [args.what]
   for w in todo:
     fn = {"tiny": bench_tiny, "full-infer": bench_full_infer, "full-train": bench_full_train}[w]

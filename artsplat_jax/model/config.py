@@ -98,7 +98,9 @@ class ModelConfig:
   # each chunk is checkpointed, so a training step holds one chunk's full-resolution head
   # activations instead of all N frames' (VGGT's frames_chunk_size, 8).
   head_frames_chunk: int = 0
-  attn_q_chunk: int = 2048      # queries per chunk in long attention (bounds logits memory)
+  # Cap on the query rows per block of the CPU blockwise attention (model/attention.py); 0 =
+  # blocks chosen from its logits memory budget alone (never padded either way).
+  attn_q_chunk: int = 0
   # --- parameter groups
   group_rules: Tuple[Tuple[str, str], ...] = DEFAULT_GROUP_RULES
   trainable_groups: Tuple[str, ...] = ("lora", "state_tokens", "csa", "joint", "gaussian")

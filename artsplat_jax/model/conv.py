@@ -7,6 +7,7 @@ ConvTranspose2d (kernel = stride, no padding, the only kind VGGT uses) `weight` 
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
@@ -107,18 +108,71 @@ def _align_corners_matrix(n_in: int, n_out: int) -> np.ndarray:
   return m
 
 
+def _align_corners_taps(n_in: int, n_out: int):
+  """The two taps of each output row of `_align_corners_matrix`: (i0, i1, weight of i1), numpy."""
+  scale = (n_in - 1) / (n_out - 1) if n_out > 1 else 0.0
+  src = scale * np.arange(n_out, dtype=np.float64)
+  i0 = np.minimum(np.floor(src).astype(np.int64), n_in - 1)
+  i1 = np.minimum(i0 + 1, n_in - 1)
+  return i0, i1, src - i0
+
+
+def resize_bilinear_align_corners_reference(x, size):
+  """The dense-matrix twin of `resize_bilinear_align_corners`: two einsums with the
+  [out, in] interpolation matrices (obviously the PyTorch formula; O(in) work per output)."""
+  H, W = x.shape[1], x.shape[2]
+  oh, ow = int(size[0]), int(size[1])
+  if (oh, ow) == (H, W):
+    return x
+  dt = x.dtype
+  mh = jnp.asarray(_align_corners_matrix(H, oh), jnp.float32).astype(dt)
+  mw = jnp.asarray(_align_corners_matrix(W, ow), jnp.float32).astype(dt)
+  y = jnp.einsum("oh,nhwc->nowc", mh, x)
+  return jnp.einsum("pw,nowc->nopc", mw, y)
+
+
+def _lerp_axis(x, axis: int, n_out: int):
+  """align_corners=True linear interpolation of x along `axis` to n_out: two gathers, a lerp."""
+  i0, i1, lam = _align_corners_taps(x.shape[axis], n_out)
+  shape = [1] * x.ndim
+  shape[axis] = n_out
+  lam = jnp.asarray(lam.reshape(shape), jnp.float32).astype(x.dtype)
+  return jnp.take(x, i0, axis=axis) * (1 - lam) + jnp.take(x, i1, axis=axis) * lam
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(1,))
+def _resize_taps(x, size):
+  return _lerp_axis(_lerp_axis(x, 1, size[0]), 2, size[1])
+
+
+def _resize_taps_fwd(x, size):
+  return _resize_taps(x, size), x.shape
+
+
+def _resize_taps_bwd(size, shape, g):
+  # The adjoint with the dense matrices' transposes (what autodiff of the reference does):
+  # the gathers' own transpose is a scatter-add, which XLA:CPU runs far slower.
+  dt = g.dtype
+  mh = jnp.asarray(_align_corners_matrix(shape[1], size[0]), jnp.float32).astype(dt)
+  mw = jnp.asarray(_align_corners_matrix(shape[2], size[1]), jnp.float32).astype(dt)
+  y = jnp.einsum("pw,nopc->nowc", mw, g)
+  return (jnp.einsum("oh,nowc->nhwc", mh, y),)
+
+
+_resize_taps.defvjp(_resize_taps_fwd, _resize_taps_bwd)
+
+
 def resize_bilinear_align_corners(x, size):
   """Bilinear resize with align_corners=True (jax.image.resize uses half-pixel centres instead).
 
-  x [N, H, W, C] -> [N, size[0], size[1], C]. Separable; weights are numpy constants, so it is
-  jit/grad/vmap-safe and exact for identity sizes.
+  x [N, H, W, C] -> [N, size[0], size[1], C]. Separable, two taps per output along each axis
+  (gathers with numpy indices + a lerp; the backward uses the dense matrices' transposes), so
+  it is jit/grad/vmap-safe and exact for identity sizes. Equals
+  `resize_bilinear_align_corners_reference` to rounding; measured 224²-DPT speed-up in
+  benchmarks/RESULTS.md.
   """
   H, W = x.shape[1], x.shape[2]
   oh, ow = int(size[0]), int(size[1])
   if (oh, ow) == (H, W):
     return x
-  mh = jnp.asarray(_align_corners_matrix(H, oh), jnp.float32)
-  mw = jnp.asarray(_align_corners_matrix(W, ow), jnp.float32)
-  dt = x.dtype
-  y = jnp.einsum("oh,nhwc->nowc", mh.astype(dt), x)
-  return jnp.einsum("pw,nowc->nopc", mw.astype(dt), y)
+  return _resize_taps(x, (oh, ow))
