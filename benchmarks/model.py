@@ -61,17 +61,22 @@ def vggt_config(**overrides) -> ModelConfig:
   return ModelConfig.full(**base)
 
 
-def _min_time(f, args, repeats):
-  """(seconds of the first call, incl. compile; min over `repeats` further calls)."""
+def _min_time(f, args, repeats, warmup=True):
+  """(compile seconds, min seconds over `repeats` calls, all call seconds) of jitted f.
+
+  Compiled ahead of time, so no timed call includes compilation; `warmup` runs one untimed
+  call first (skipped for the full forwards, where one call takes minutes)."""
   t0 = time.perf_counter()
-  jax.block_until_ready(f(*args))
-  first = time.perf_counter() - t0
+  c = f.lower(*args).compile()
+  compile_s = time.perf_counter() - t0
+  if warmup:
+    jax.block_until_ready(c(*args))
   times = []
   for _ in range(repeats):
     t0 = time.perf_counter()
-    jax.block_until_ready(f(*args))
+    jax.block_until_ready(c(*args))
     times.append(time.perf_counter() - t0)
-  return first, min(times)
+  return compile_s, min(times), times
 
 
 def _legacy_chunked_attention(q, k, v, q_chunk=2048):
@@ -97,7 +102,11 @@ def _legacy_chunked_attention(q, k, v, q_chunk=2048):
 def bench_components(size=224, frames=8, repeats=5, only=None) -> list:
   """Per-component min wall times (ms) of the VGGT-size model at `frames` × size²."""
   from flax import nnx
-  from artsplat_jax.model.attention import attention_reference, dot_product_attention
+  from artsplat_jax.model.layers import dot_product_attention
+  try:
+    from artsplat_jax.model.attention import attention_reference
+  except ImportError:          # a checkout before issue 16: the reference was the only version
+    attention_reference = dot_product_attention
   from artsplat_jax.model.heads.camera import CameraHead
   from artsplat_jax.model.heads.dpt import dpt_head_from_cfg
   from artsplat_jax.model.layers import Block, NumpyRngs, rope_positions
@@ -124,11 +133,11 @@ def bench_components(size=224, frames=8, repeats=5, only=None) -> list:
   def add(name, f, args, note=""):
     if only and name not in only:
       return
-    first, best = _min_time(f, args, repeats)
+    compile_s, best, _ = _min_time(f, args, repeats)
     ref = TORCH_MS.get((name, size))
     rows.append(dict(component=name, jax_ms=round(best * 1e3, 1), torch_ms=ref,
                      ratio=(round(best * 1e3 / ref, 2) if ref else None),
-                     first_call_s=round(first, 1), note=note))
+                     compile_s=round(compile_s, 1), note=note))
     print(rows[-1], flush=True)
 
   x = arr(frames, P, C)
@@ -143,7 +152,7 @@ def bench_components(size=224, frames=8, repeats=5, only=None) -> list:
   hd = C // cfg.num_heads
   q, k, v = (arr(1, cfg.num_heads, frames * P, hd) for _ in range(3))
   add("global attention core", jax.jit(lambda q, k, v: dot_product_attention(q, k, v)),
-      (q, k, v), "model/attention.py as selected")
+      (q, k, v), "as selected (attn_q_chunk as configured)")
   add("global attention core, reference (unchunked)", jax.jit(attention_reference), (q, k, v))
   add("global attention core, before (padded 2048 chunks)", jax.jit(_legacy_chunked_attention),
       (q, k, v))
@@ -168,12 +177,16 @@ def bench_forward(size=224, frames=8, repeats=2) -> dict:
   graphdef, params = init(cfg, 0)
   init_s = time.perf_counter() - t0
   n = sum(int(np.prod(v.shape)) for v in jax.tree.leaves(params))
-  x = jax.random.uniform(jax.random.key(0), (1, frames, size, size, 3))
-  f = jax.jit(lambda p, im: apply(graphdef, p, im).depth)
-  first, best = _min_time(f, (params, x), repeats)
+  # S=2 states × V views (the API needs S >= 2; without state tokens S only reshapes frames).
+  x = jax.random.uniform(jax.random.key(0), (2, frames // 2, size, size, 3))
+  # Every head's outputs are returned, so none is dead code.
+  f = jax.jit(lambda p, im: (lambda o: (o.pose_enc_list, o.depth, o.depth_conf, o.world_points,
+                                         o.world_points_conf))(apply(graphdef, p, im)))
+  compile_s, best, times = _min_time(f, (params, x), repeats, warmup=False)
   ref = TORCH_MS.get(("forward", size))
   return dict(size=size, frames=frames, params=n, init_s=round(init_s, 1),
-              first_call_s=round(first, 1), min_s=round(best, 2), repeats=repeats,
+              compile_s=round(compile_s, 1), min_s=round(best, 2),
+              all_s=[round(t, 2) for t in times],
               torch_s=(ref / 1e3 if ref else None),
               ratio=(round(best * 1e3 / ref, 3) if ref else None))
 
