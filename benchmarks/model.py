@@ -4,6 +4,7 @@ VGGT's own PyTorch figures, and compile-only memory of the full config.
   python benchmarks/model.py tiny          # jitted forward of ModelConfig.tiny() on 8 × 112²
   python benchmarks/model.py components --size 224   # per-component table (min of --repeats)
   python benchmarks/model.py forward --size 224      # full VGGT-size forward, fp32, 8 frames
+  python benchmarks/model.py attention --tokens 8232 --rows 0,2058,1372,686 [--grad]
   python benchmarks/model.py full-infer    # full config, 8 × 448², bf16 compute + bf16 weights
   python benchmarks/model.py full-train    # full config LoRA train step (AdamW), bf16, remat
   python benchmarks/model.py all           # tiny, full-infer, full-train
@@ -170,6 +171,47 @@ def bench_components(size=224, frames=8, repeats=5, only=None) -> list:
   return rows
 
 
+def bench_attention(tokens=2088, batch=1, rows=(), grad=False, repeats=3) -> list:
+  """The attention core at VGGT-size heads (16 × 64) over `tokens`: reference, the legacy
+  padded chunks, and the blockwise version with each query-row cap in `rows` (0 = the default
+  budget). grad: time value + gradient w.r.t. q, k, v instead of the forward."""
+  from artsplat_jax.model import attention as A
+  rng = np.random.default_rng(0)
+  q, k, v = (jnp.asarray(rng.standard_normal((batch, 16, tokens, 64)).astype(np.float32))
+             for _ in range(3))
+  variants = [("before (padded 2048 chunks)", _legacy_chunked_attention)]
+  if batch * 16 * tokens * tokens * 4 <= 2 ** 31:     # the reference's whole logits: <= 2 GB
+    variants.insert(0, ("reference", A.attention_reference))
+  for r in rows:
+    gb, bq = A.attention_blocks(batch * 16, tokens, tokens,
+                                A.DEFAULT_BLOCK_BYTES if r == 0 else 2 ** 40, r)
+    variants.append((f"blockwise {gb} group(s) x {bq} rows",
+                     lambda q, k, v, r=r: A.attention_blockwise(
+                         q, k, v, max_rows=r, block_bytes=A.DEFAULT_BLOCK_BYTES if r == 0
+                         else 2 ** 40)))
+  # Compiled first, then timed round-robin (one call of each variant per round), so a burst of
+  # load on the shared box hits every variant alike; min over rounds.
+  compiled = []
+  for name, f in variants:
+    g = (jax.jit(jax.grad(lambda q, k, v, f=f: jnp.sum(f(q, k, v) ** 2), argnums=(0, 1, 2)))
+         if grad else jax.jit(f))
+    c = g.lower(q, k, v).compile()
+    jax.block_until_ready(c(q, k, v))
+    compiled.append(c)
+  times = [[] for _ in variants]
+  for _ in range(repeats):
+    for i, c in enumerate(compiled):
+      t0 = time.perf_counter()
+      jax.block_until_ready(c(q, k, v))
+      times[i].append(time.perf_counter() - t0)
+  out = []
+  for (name, _), ts in zip(variants, times):
+    out.append(dict(variant=name, tokens=tokens, batch=batch, grad=grad,
+                    min_ms=round(min(ts) * 1e3, 1), all_ms=[round(t * 1e3) for t in ts]))
+    print(out[-1], flush=True)
+  return out
+
+
 def bench_forward(size=224, frames=8, repeats=2) -> dict:
   """Full jitted forward of the VGGT-size model (vggt_config), frames × size², fp32."""
   cfg = vggt_config()
@@ -280,13 +322,17 @@ def bench_full_train(S=2, V=4, size=448) -> dict:
 
 def main(argv=None):
   ap = argparse.ArgumentParser()
-  ap.add_argument("what", choices=["tiny", "components", "forward", "full-infer", "full-train",
-                                   "all"])
+  ap.add_argument("what", choices=["tiny", "components", "forward", "attention", "full-infer",
+                                   "full-train", "all"])
   ap.add_argument("--size", type=int, default=224, help="components / forward: image side")
   ap.add_argument("--repeats", type=int, default=0,
                   help="components / forward: timed calls after the first (min reported); "
                        "default 5 / 2")
   ap.add_argument("--only", default="", help="components: comma-separated names to run")
+  ap.add_argument("--tokens", type=int, default=2088, help="attention: token count")
+  ap.add_argument("--batch", type=int, default=1, help="attention: batch (frames)")
+  ap.add_argument("--rows", default="0", help="attention: comma-separated row caps (0 = budget)")
+  ap.add_argument("--grad", action="store_true", help="attention: time value and gradient")
   args = ap.parse_args(argv)
   print(f"backend={jax.default_backend()} devices={jax.devices()} cpus={os.cpu_count()} "
         f"python={platform.python_version()} jax={jax.__version__} "
@@ -294,6 +340,10 @@ def main(argv=None):
   if args.what == "components":
     bench_components(args.size, repeats=args.repeats or 5,
                      only=[o for o in args.only.split(",") if o] or None)
+    return
+  if args.what == "attention":
+    bench_attention(args.tokens, args.batch, [int(r) for r in args.rows.split(",")], args.grad,
+                    repeats=args.repeats or 3)
     return
   if args.what == "forward":
     print("forward", bench_forward(args.size, repeats=args.repeats or 2), flush=True)

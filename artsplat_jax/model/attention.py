@@ -47,6 +47,10 @@ IMPLEMENTATIONS = ("reference", "blockwise", "cudnn", "splash")
 # groups × 261 rows (2 MB) matched 1 group.
 DEFAULT_BLOCK_BYTES = 72 * 2 ** 20
 GROUP_BLOCK_BYTES = 4 * 2 ** 20
+# The backward keeps ~4 block-sized fp32 arrays (p, dP, dS and a cast) where the forward keeps
+# 2, and measured faster with smaller blocks (2,088 tokens, value + grad: whole rows 1.45 s,
+# 1,044 rows 0.92 s, 348 rows 0.94 s): its budgets are the forward's divided by this.
+BWD_BUDGET_DIVISOR = 8
 _ENV = "ARTSPLAT_ATTENTION"
 
 
@@ -227,19 +231,21 @@ def _blockwise_bwd_impl(qg, kg, vg, mg, og, msg, lg, dog, gb, bq):
   return dq.astype(qg.dtype), dk.astype(kg.dtype), dv.astype(vg.dtype)
 
 
-@functools.partial(jax.custom_vjp, nondiff_argnums=(4, 5))
-def _blockwise(qg, kg, vg, mg, gb, bq):
-  return _blockwise_fwd_impl(qg, kg, vg, mg, gb, bq)[0]
+# blocks = ((gb, bq) of the forward, (gb, bq) of the backward): the saved row statistics make
+# the two independent.
+@functools.partial(jax.custom_vjp, nondiff_argnums=(4,))
+def _blockwise(qg, kg, vg, mg, blocks):
+  return _blockwise_fwd_impl(qg, kg, vg, mg, *blocks[0])[0]
 
 
-def _blockwise_fwd(qg, kg, vg, mg, gb, bq):
-  o, ms, l = _blockwise_fwd_impl(qg, kg, vg, mg, gb, bq)
+def _blockwise_fwd(qg, kg, vg, mg, blocks):
+  o, ms, l = _blockwise_fwd_impl(qg, kg, vg, mg, *blocks[0])
   return o, (qg, kg, vg, mg, o, ms, l)
 
 
-def _blockwise_bwd(gb, bq, res, do):
+def _blockwise_bwd(blocks, res, do):
   qg, kg, vg, mg, o, ms, l = res
-  dq, dk, dv = _blockwise_bwd_impl(qg, kg, vg, mg, o, ms, l, do, gb, bq)
+  dq, dk, dv = _blockwise_bwd_impl(qg, kg, vg, mg, o, ms, l, do, *blocks[1])
   return dq, dk, dv, None
 
 
@@ -249,13 +255,16 @@ _blockwise.defvjp(_blockwise_fwd, _blockwise_bwd)
 def attention_blockwise(q, k, v, *, mask=None, block_bytes: int = DEFAULT_BLOCK_BYTES,
                         max_rows: int = 0, group_bytes: int = GROUP_BLOCK_BYTES):
   """The reference's function over logits blocks chosen by `attention_blocks(block_bytes,
-  max_rows, group_bytes)` (module docstring). Values and gradients (q, k, v) match
-  `attention_reference` to fp32 rounding."""
+  max_rows, group_bytes)` (module docstring); the backward's blocks use both budgets divided by
+  BWD_BUDGET_DIVISOR. Values and gradients (q, k, v) match `attention_reference` to fp32
+  rounding."""
   _check_qkv(q, k, v, mask, "attention_blockwise")
   B, h, Tq, d = q.shape
   Tk = k.shape[2]
   G = B * h
-  gb, bq = attention_blocks(G, Tq, Tk, block_bytes, max_rows, group_bytes)
+  blocks = (attention_blocks(G, Tq, Tk, block_bytes, max_rows, group_bytes),
+            attention_blocks(G, Tq, Tk, max(1, block_bytes // BWD_BUDGET_DIVISOR), max_rows,
+                             max(1, group_bytes // BWD_BUDGET_DIVISOR)))
   mg = None
   if mask is not None:
     m = jnp.asarray(mask)
@@ -263,7 +272,7 @@ def attention_blockwise(q, k, v, *, mask=None, block_bytes: int = DEFAULT_BLOCK_
     m = jnp.broadcast_to(m, (B, h, m.shape[2], Tk))   # rows stay 1 when broadcast over queries
     mg = m.reshape(G, m.shape[2], Tk)
   o = _blockwise(q.reshape(G, Tq, d), k.reshape(G, Tk, d), v.reshape(G, Tk, v.shape[-1]), mg,
-                 gb, bq)
+                 blocks)
   return o.reshape(B, h, Tq, v.shape[-1])
 
 
