@@ -182,13 +182,16 @@ def bench_attention(tokens=2088, batch=1, rows=(), grad=False, repeats=3) -> lis
   variants = [("before (padded 2048 chunks)", _legacy_chunked_attention)]
   if batch * 16 * tokens * tokens * 4 <= 2 ** 31:     # the reference's whole logits: <= 2 GB
     variants.insert(0, ("reference", A.attention_reference))
-  for r in rows:
-    gb, bq = A.attention_blocks(batch * 16, tokens, tokens,
-                                A.DEFAULT_BLOCK_BYTES if r == 0 else 2 ** 40, r)
+  for spec in rows:
+    # "R" = row cap R (0: the default budgets); "R/G" also sets the groups budget to G MB.
+    r, _, g = str(spec).partition("/")
+    r = int(r)
+    bb = A.DEFAULT_BLOCK_BYTES if r == 0 else 2 ** 40
+    gby = int(float(g) * 2 ** 20) if g else A.GROUP_BLOCK_BYTES
+    gb, bq = A.attention_blocks(batch * 16, tokens, tokens, bb, r, gby)
     variants.append((f"blockwise {gb} group(s) x {bq} rows",
-                     lambda q, k, v, r=r: A.attention_blockwise(
-                         q, k, v, max_rows=r, block_bytes=A.DEFAULT_BLOCK_BYTES if r == 0
-                         else 2 ** 40)))
+                     lambda q, k, v, r=r, bb=bb, gby=gby: A.attention_blockwise(
+                         q, k, v, max_rows=r, block_bytes=bb, group_bytes=gby)))
   # Compiled first, then timed round-robin (one call of each variant per round), so a burst of
   # load on the shared box hits every variant alike; min over rounds.
   compiled = []
@@ -331,7 +334,9 @@ def main(argv=None):
   ap.add_argument("--only", default="", help="components: comma-separated names to run")
   ap.add_argument("--tokens", type=int, default=2088, help="attention: token count")
   ap.add_argument("--batch", type=int, default=1, help="attention: batch (frames)")
-  ap.add_argument("--rows", default="0", help="attention: comma-separated row caps (0 = budget)")
+  ap.add_argument("--rows", default="0",
+                  help="attention: comma-separated row caps (0 = budget), each optionally "
+                       "/G: groups budget G MB")
   ap.add_argument("--grad", action="store_true", help="attention: time value and gradient")
   args = ap.parse_args(argv)
   print(f"backend={jax.default_backend()} devices={jax.devices()} cpus={os.cpu_count()} "
@@ -342,7 +347,7 @@ def main(argv=None):
                      only=[o for o in args.only.split(",") if o] or None)
     return
   if args.what == "attention":
-    bench_attention(args.tokens, args.batch, [int(r) for r in args.rows.split(",")], args.grad,
+    bench_attention(args.tokens, args.batch, args.rows.split(","), args.grad,
                     repeats=args.repeats or 3)
     return
   if args.what == "forward":

@@ -21,8 +21,9 @@ reference's finfo.min fill), in every implementation.
 
 Why no online softmax over key blocks: with whole key rows per block the largest key count the
 model meets (8 × 448² = 8,232 tokens, or 32 × 518² = 44,000) still gives blocks of ≥ 400 query
-rows inside the budget, and measured on XLA:CPU the extra per-key-block loop (carry
-rescaling, more small ops) was 1.4–2.4× slower than whole rows (RESULTS.md).
+rows inside the budget, and in a scratch comparison on the shared 2-core box (sequential
+timings, not kept in benchmarks/) a flash-style loop over key blocks with carry rescaling was
+1.4–2.4× slower than whole rows on XLA:CPU.
 """
 
 from __future__ import annotations
@@ -39,17 +40,18 @@ import numpy as np
 
 IMPLEMENTATIONS = ("reference", "blockwise", "cudnn", "splash")
 # Budgets of the blockwise attention's fp32 logits blocks, bytes, measured on the 2-core box
-# (RESULTS.md "Attention"). Rows of one (batch, head) group: long row blocks were fastest
-# (8,232 tokens: 2,058 rows = 68 MB 2.3–2.8 s, 1,372 rows 3.0–3.2 s, 686 rows 3.4–9.7 s;
-# 2,088 tokens: 1,044 or all 2,088 rows 132 ms, 348 rows 172 ms), so cache-sized blocks are not
-# what XLA:CPU wants (its per-op cost dominates small blocks). Several groups per block only for
-# short sequences: 2 groups × 2,088 rows took 285 ms against 135 ms for one, while 8 frame
-# groups × 261 rows (2 MB) matched 1 group.
+# (RESULTS.md "Attention", round-robin timings). Rows of one (batch, head) group: 2,088 tokens:
+# all 2,088 rows 121 ms, 1,044 rows 127 ms, 348 rows 153 ms; 8,232 tokens: 686-2,058 rows all
+# 2.18-2.35 s. So cache-sized blocks are not what XLA:CPU wants (its per-op cost dominates small
+# blocks), and 72 MB keeps whole rows at 2,088 tokens and 2,058-row blocks at 8,232. Several
+# groups per block only for short sequences: 2 groups x 2,088 rows took 213 ms against 121 ms
+# for one, while frame attention (128 groups x 261 rows) took 32 ms with 8 groups per block
+# (2 MB), 43 ms with 1 and 64 ms with all 128.
 DEFAULT_BLOCK_BYTES = 72 * 2 ** 20
 GROUP_BLOCK_BYTES = 4 * 2 ** 20
-# The backward keeps ~4 block-sized fp32 arrays (p, dP, dS and a cast) where the forward keeps
-# 2, and measured faster with smaller blocks (2,088 tokens, value + grad: whole rows 1.45 s,
-# 1,044 rows 0.92 s, 348 rows 0.94 s): its budgets are the forward's divided by this.
+# The backward holds ~4 block-sized fp32 arrays (p, dP, dS and a cast) where the forward holds
+# 2: its budgets are the forward's divided by this (memory; speed measured the same: 2,088
+# tokens value + grad 463 ms with 1,044-row backward blocks, 477 ms with 348).
 BWD_BUDGET_DIVISOR = 8
 _ENV = "ARTSPLAT_ATTENTION"
 
