@@ -15,7 +15,7 @@ reference's finfo.min fill), in every implementation.
   with everything inside the budget it is a single block (no loop at all). It also folds the
   1/sqrt(d) scale into the exponent and normalises after the PV product (one pass less over the
   logits). Measured speed-ups on the project's 2-core CPU box: benchmarks/RESULTS.md,
-  "Attention".
+  "VGGT-size CPU forward".
 - `attention_cudnn` (GPU, bf16/fp16: jax.nn.dot_product_attention's cuDNN flash attention) and
   `attention_splash` (TPU: Pallas splash attention).
 
@@ -40,18 +40,19 @@ import numpy as np
 
 IMPLEMENTATIONS = ("reference", "blockwise", "cudnn", "splash")
 # Budgets of the blockwise attention's fp32 logits blocks, bytes, measured on the 2-core box
-# (RESULTS.md "Attention", round-robin timings). Rows of one (batch, head) group: 2,088 tokens:
-# all 2,088 rows 121 ms, 1,044 rows 127 ms, 348 rows 153 ms; 8,232 tokens: 686-2,058 rows all
-# 2.18-2.35 s. So cache-sized blocks are not what XLA:CPU wants (its per-op cost dominates small
-# blocks), and 72 MB keeps whole rows at 2,088 tokens and 2,058-row blocks at 8,232. Several
-# groups per block only for short sequences: 2 groups x 2,088 rows took 213 ms against 121 ms
-# for one, while frame attention (128 groups x 261 rows) took 32 ms with 8 groups per block
-# (2 MB), 43 ms with 1 and 64 ms with all 128.
+# (benchmarks/RESULTS.md, "VGGT-size CPU forward", round-robin timings). Rows of one (batch,
+# head) group: 2,088 tokens: all 2,088 rows 121 ms, 1,044 rows 127 ms, 348 rows 153 ms;
+# 8,232 tokens: 686-2,058 rows all 2.18-2.35 s. So cache-sized blocks are not what XLA:CPU
+# wants (its per-op cost dominates small blocks), and 72 MB keeps whole rows at 2,088 tokens
+# and 2,058-row blocks at 8,232. Several groups per block only for short sequences: 2 groups x
+# 2,088 rows took 213 ms against 121 ms for one, while frame attention (128 groups x 261 rows)
+# took 32 ms with 8 groups per block (2 MB), 43 ms with 1 and 64 ms with all 128.
 DEFAULT_BLOCK_BYTES = 72 * 2 ** 20
 GROUP_BLOCK_BYTES = 4 * 2 ** 20
 # The backward holds ~4 block-sized fp32 arrays (p, dP, dS and a cast) where the forward holds
-# 2: its budgets are the forward's divided by this (memory; speed measured the same: 2,088
-# tokens value + grad 463 ms with 1,044-row backward blocks, 477 ms with 348).
+# 2: its budgets are the forward's divided by this, for memory (speed measured alike: 2,088
+# tokens, value + grad, 463 ms by default = forward 2,088 rows, backward 1,044; 460 ms with
+# 1,044 rows both ways; 477 ms with 348).
 BWD_BUDGET_DIVISOR = 8
 _ENV = "ARTSPLAT_ATTENTION"
 
@@ -85,8 +86,8 @@ def attention_blocks(groups: int, tq: int, tk: int, block_bytes: int = DEFAULT_B
   floor): bq is the largest divisor of tq within that and `max_rows` (if > 0); where that
   divisor is under half the allowed rows (tq prime or nearly), bq = the allowed rows and the
   last block is a shorter remainder. With whole rows (bq = tq) a block takes as many groups as
-  divide `groups` and keep gb·tq·tk·4 within min(`group_bytes`, `block_bytes`). Nothing is ever padded; everything
-  within budget is one block (no loop).
+  divide `groups` and keep gb·tq·tk·4 within min(`group_bytes`, `block_bytes`). Nothing is
+  ever padded; everything within budget is one block (no loop).
   """
   for name, val in (("groups", groups), ("tq", tq), ("tk", tk), ("block_bytes", block_bytes),
                     ("group_bytes", group_bytes)):
