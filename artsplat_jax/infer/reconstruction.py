@@ -2,9 +2,11 @@
 
 Steps (host side, numpy): filter pixels (finite, opacity, optional depth-confidence quantile) ->
 voxel merge per birth state (`merge.voxel_merge`) -> activation (model raw channels) or
-renormalisation (already activated parameters) -> part discovery (`parts.discover_parts`).
+renormalisation (already activated parameters) -> part discovery (`parts.discover_parts`) ->
+everything moved into the frame of the predicted camera 0 (`frame.to_first_camera`).
 
-All geometry is in the canonical normalized frame (camera of image 0; lengths / r̄).
+All geometry is in the canonical normalized frame (camera of image 0; lengths / r̄): image 0's
+extrinsics in a Reconstruction are exactly [I | 0].
 """
 
 from __future__ import annotations
@@ -171,11 +173,18 @@ def postprocess(
     seg = discover_parts(m_jm, m_state, s_, weights=opacities, config=config.parts,
                          positions=m_pts)
     t4 = time.perf_counter()
-    return Reconstruction(
+    recon = Reconstruction(
         means=m_pts.astype(np.float32), quats=quats, scales=scales, opacities=opacities, sh=sh,
         state=m_state.astype(np.int32), part=seg.labels, parts=seg.parts,
         extrinsics=np.asarray(_get(preds, "extrinsics"), np.float32),
         intrinsics=np.asarray(_get(preds, "intrinsics"), np.float32),
         height=h_, width=w_, message=seg.message,
-        timings=dict(filter=t1 - t0, merge=t2 - t1, activate=t3 - t2, parts=t4 - t3,
-                     total=t4 - t0))
+        timings=dict(filter=t1 - t0, merge=t2 - t1, activate=t3 - t2, parts=t4 - t3))
+    # The camera head predicts camera 0 freely (near, not at, the identity): move everything into
+    # its frame so image 0's world-to-camera is exactly [I | 0], as the outputs promise.
+    from artsplat_jax.infer.frame import to_first_camera
+
+    recon = to_first_camera(recon)
+    t5 = time.perf_counter()
+    recon.timings.update(frame=t5 - t4, total=t5 - t0)
+    return recon
