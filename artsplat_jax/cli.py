@@ -66,7 +66,8 @@ def cmd_reconstruct(args) -> int:
             return _err("give an input folder (one sub-folder per state) or --images/--states")
         images, files = img_io.load_state_folders(args.input, size)
     steps.update(1)
-    recon, _ = predict.reconstruct_images(model, images, _post_config(args))
+    recon, _ = predict.reconstruct_images(model, images, _post_config(args),
+                                          remove_background=not args.keep_background)
     steps.update(1)
     written = export.export_all(args.out, recon, images=images, files=files,
                                 gifs=not args.no_gifs)
@@ -182,6 +183,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--size", type=int, default=None, help="input width, a multiple of 14 (default: 448, or the model's "
                    "img_size if smaller)")
     r.add_argument("--no-gifs", action="store_true", help="skip the sweep/orbit GIFs")
+    r.add_argument("--keep-background", action="store_true",
+                   help="make Gaussians of every pixel (default: the plain backdrop connected "
+                   "to the image border is left out, see docs/formats.md)")
     common(r)
     r.set_defaults(fn=cmd_reconstruct)
 

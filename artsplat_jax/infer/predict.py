@@ -158,8 +158,12 @@ def raw_activation(sh_degree: int):
     return act
 
 
-def reconstruct(preds, sh_degree: int, config: PostConfig = PostConfig()) -> Reconstruction:
+def reconstruct(preds, sh_degree: int, config: PostConfig = PostConfig(),
+                valid=None) -> Reconstruction:
     """Post-process model Predictions (AnySplat raw-channel voxel merge, then activation).
+
+    valid: optional [S, V, H, W] bool, the pixels that may make Gaussians (the object's; see
+    `infer.background`); None keeps every pixel.
 
     The predicted intrinsics follow VGGT's integer-pixel convention (`unproject_depth`); the
     Reconstruction stores them in the rasterizer's pixel-centre convention
@@ -177,16 +181,34 @@ def reconstruct(preds, sh_degree: int, config: PostConfig = PostConfig()) -> Rec
         joint_map=np.asarray(preds.joint_map), depth_conf=np.asarray(preds.depth_conf),
         extrinsics=np.asarray(preds.extrinsics),
         intrinsics=np.asarray(geometry.vggt_to_pixel_center_K(preds.intrinsics)))
+    if valid is not None:
+        fields["valid"] = np.asarray(valid, bool)
     return postprocess(fields, config, raw_to_gaussians=act)
 
 
-def reconstruct_images(model: LoadedModel, images, config: PostConfig = PostConfig()):
+def reconstruct_images(model: LoadedModel, images, config: PostConfig = PostConfig(),
+                       masks=None, remove_background: bool = True):
     """images [S, V, H, W, 3] -> (Reconstruction, Predictions); timings in recon.timings
-    (forward includes compilation on the first call)."""
+    (forward includes compilation on the first call).
+
+    Only object pixels make Gaussians: `masks` [S, V, H, W] bool if given, else (with
+    remove_background) `background.foreground_masks(images)` (the plain backdrop connected to
+    the image border is dropped); remove_background=False keeps every pixel.
+    """
+    from artsplat_jax.infer.background import foreground_masks
+
     t0 = time.perf_counter()
     preds = predict(model, images)
     jax.block_until_ready(preds.joint_map)
     t1 = time.perf_counter()
-    recon = reconstruct(preds, model.cfg.sh_degree, config)
+    imgs = np.asarray(images, np.float32)
+    if masks is not None:
+        masks = np.asarray(masks, bool)
+        if masks.shape != imgs.shape[:-1]:
+            raise ValueError(f"reconstruct_images: masks must be {imgs.shape[:-1]} (one per "
+                             f"image pixel), got {masks.shape}")
+    elif remove_background:
+        masks = foreground_masks(imgs)
+    recon = reconstruct(preds, model.cfg.sh_degree, config, valid=masks)
     recon.timings["forward"] = t1 - t0
     return recon, preds
