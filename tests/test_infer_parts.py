@@ -159,3 +159,73 @@ def test_parts_sharing_one_axis_are_split_by_their_motion(equal_in_a):
         np.testing.assert_allclose(part.values, expect, atol=0.01)
     # Without positions the paper's plain clustering merges each shared axis into one part.
     assert len(discover_parts(jm, st, 2).parts) == 2
+
+
+def _split_drawer(rng, values_a=(0.1224, 0.1224), values_b=(0.1212, 0.1212), offset=1.0,
+                  axis_b=(0, 0, -1)):
+    """One prismatic joint whose Gaussians of state A and of state B lie apart (a model's
+    geometry that does not overlap once closed), so the motion split cuts it in two."""
+    n = 400
+    a, sa = _joint_rows(n, 2, _unit([0, 0, -1]), np.zeros(3), values_a, rng)
+    b, sb = _joint_rows(n, 2, _unit(axis_b), np.zeros(3), values_b, rng)
+    keep_a, keep_b = sa == 0, sb == 1
+    base, sbase = _joint_rows(1500, 0, np.zeros(3), np.zeros(3), [0, 0], rng)
+    jm = np.concatenate([base, a[keep_a], b[keep_b]])
+    st = np.concatenate([sbase, sa[keep_a], sb[keep_b]])
+    pos = np.concatenate([rng.uniform(-1, 1, (len(sbase), 3)) + [0, 0, 5],
+                          rng.uniform(0, 0.2, (keep_a.sum(), 3)),
+                          rng.uniform(0, 0.2, (keep_b.sum(), 3)) + offset])
+    return jm, st, pos
+
+
+def test_parts_whose_joints_coincide_are_merged():
+    rng = np.random.default_rng(7)
+    jm, st, pos = _split_drawer(rng)
+    off = PartConfig(coincident_angle_deg=-1.0)     # merge disabled: the defect
+    seg = discover_parts(jm, st, 2, config=off, positions=pos)
+    assert len(seg.parts) == 2
+    assert [np.isfinite(p.values).sum() for p in seg.parts] == [1, 1]
+    seg = discover_parts(jm, st, 2, positions=pos)
+    assert len(seg.parts) == 1
+    p = seg.parts[0]
+    assert p.diagnostics["merged_from"] == 2 and p.support == 800
+    np.testing.assert_allclose(p.values, [0.1224, 0.1212], atol=2e-3)
+    assert set(np.unique(seg.labels)) == {0, 1} and (seg.labels == 1).sum() == 800
+
+
+@pytest.mark.parametrize("case", ["values", "axis"])
+def test_parts_with_different_joints_stay_apart(case):
+    rng = np.random.default_rng(8)
+    if case == "values":   # same axis, values 0.02 apart: two drawers of one column
+        jm, st, pos = _split_drawer(rng, values_b=(0.1424, 0.1424))
+    else:                  # values equal, axes 3 degrees apart
+        jm, st, pos = _split_drawer(rng, axis_b=(0, np.sin(np.radians(3)), -np.cos(np.radians(3))))
+    assert len(discover_parts(jm, st, 2, positions=pos).parts) == 2
+
+
+def test_revolute_parts_merge_only_on_the_same_axis_line():
+    from artsplat_jax.infer.parts import Part, merge_coincident_parts
+
+    ax = _unit([0, 1, 0])
+
+    def part(i, pivot, values):
+        return Part(index=i, joint_type=1, axis=ax, pivot=np.asarray(pivot, float),
+                    values=np.asarray(values, float), support=100, confidence=0.5,
+                    diagnostics={"cluster_probability": 0.5})
+    rng = np.random.default_rng(9)
+    rows = []
+    for piv, vals in (([0.3, 0, 1.0], [0.2, 1.1]), ([0.302, 0, 1.0], [0.2, 1.1])):
+        jm, st = _joint_rows(100, 1, ax, np.array(piv), vals, rng, axis_noise=0.0,
+                             pivot_noise=0.0)
+        rows.append((jm, st))
+    jm = np.concatenate([r[0] for r in rows])
+    st = np.concatenate([r[1] for r in rows])
+    labels = np.repeat([1, 2], 200)
+    w = np.ones(400)
+    near = [part(1, [0.3, 0, 1.0], [0.2, 1.1]), part(2, [0.302, 0, 1.0], [0.2, 1.1])]
+    lab, parts = merge_coincident_parts(labels, near, jm, w, st, 2)
+    assert len(parts) == 1 and (lab == 1).all()
+    np.testing.assert_allclose(parts[0].pivot[0], 0.301, atol=1e-3)
+    far = [part(1, [0.3, 0, 1.0], [0.2, 1.1]), part(2, [0.32, 0, 1.0], [0.2, 1.1])]
+    lab, parts = merge_coincident_parts(labels, far, jm, w, st, 2)
+    assert len(parts) == 2 and (lab == labels).all()

@@ -22,8 +22,10 @@ from artsplat_jax.infer.reconstruction import SH_C0, PostConfig
 __all__ = ["ORACLE_POST", "ORACLE_EPS2D", "oracle_predictions", "pixel_footprint_discs"]
 
 # GT joint values are exact per pixel, so parts sharing a joint line are separable by any value
-# difference (the default gaps are sized for the noise of predicted joint maps).
-ORACLE_POST = PostConfig(parts=PartConfig(split_gap=1e-4, split_gap_rad=1e-4))
+# difference (the default gaps, and the value tolerances of the coincident-part merge, are sized
+# for the noise of predicted joint maps).
+ORACLE_POST = PostConfig(parts=PartConfig(split_gap=1e-4, split_gap_rad=1e-4,
+                                          coincident_value=1e-4, coincident_value_rad=1e-4))
 # The oracle's discs already cover the pixel footprint (>= 0.35 px std in their own view), so
 # they need no screen-space low-pass: the rasterizer's 2D dilation only widens every disc's tail,
 # and where the discs of several input views overlap (most of the surface) those tails add up
