@@ -1,4 +1,4 @@
-"""The `artsplat` command: reconstruct, evaluate, data, convert-weights, demo.
+"""The `artsplat` command: reconstruct, evaluate, data, convert-weights, demo, render.
 
   artsplat reconstruct INPUT_DIR --out OUT           # INPUT_DIR/<state>/<images>
   artsplat reconstruct --images a.png b.png c.png d.png --states A A B B --out OUT
@@ -6,6 +6,7 @@
   artsplat data --out ROOT --test 20                 # = python -m artsplat_jax.data.build
   artsplat convert-weights --input vggt.safetensors --output CKPT
   artsplat demo --out OUT [--oracle]
+  artsplat render OUT --state 0.5 [--azimuth A --elevation E | --camera K] --out img.png
 Each sub-command has --help.
 """
 
@@ -160,6 +161,45 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def _joint_targets(specs):
+    out = {}
+    for spec in specs or []:
+        key, sep, val = spec.partition("=")
+        try:
+            out[int(key)] = float(val)
+        except ValueError:
+            raise ValueError(f"--joint {spec!r}: expected PART=VALUE, e.g. --joint 1=0.8 "
+                             "(theta in rad or d in normalized units)") from None
+        if not sep:
+            raise ValueError(f"--joint {spec!r}: expected PART=VALUE")
+    return out
+
+
+def cmd_render(args) -> int:
+    from artsplat_jax.infer import rerender
+    from artsplat_jax.infer.reconstruction_file import load_reconstruction
+
+    recon, _ = load_reconstruction(args.reconstruction)
+    state = _joint_targets(args.joint) if args.joint else args.state
+    view = dict(camera=args.camera, azimuth=args.azimuth, elevation=args.elevation,
+                distance=args.distance)
+    if args.sweep:
+        if args.joint:
+            return _err("--sweep moves every part through its states; it takes no --joint")
+        path = rerender.save_frames(args.out, rerender.sweep_frames(recon, args.frames, **view),
+                                    args.fps)
+    elif args.orbit:
+        if args.camera is not None or args.azimuth is not None:
+            return _err("--orbit goes all around: give --elevation/--distance, not --camera "
+                        "or --azimuth")
+        path = rerender.save_frames(args.out, rerender.orbit_frames(
+            recon, state, args.frames, args.elevation, args.distance), args.fps)
+    else:
+        path = rerender.save_image(args.out, rerender.render_view(recon, state, **view))
+    print(f"wrote {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="artsplat", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -218,6 +258,34 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--no-gifs", action="store_true")
     common(d)
     d.set_defaults(fn=cmd_demo)
+
+    rr = sub.add_parser("render", help="re-render a saved reconstruction at any state/view",
+                        description="Re-articulate and re-render the reconstruction.npz that "
+                        "`reconstruct`/`demo` wrote, without the model: one image, an "
+                        "articulation sweep or an orbit (.png; .gif or .mp4).")
+    rr.add_argument("reconstruction", help="an output folder of reconstruct/demo, or its "
+                    "reconstruction.npz")
+    rr.add_argument("--state", type=float, default=0.0,
+                    help="articulation t: 0 = state A, 1 = state B, in between interpolates, "
+                    "outside extrapolates (default 0)")
+    rr.add_argument("--joint", action="append", metavar="PART=VALUE",
+                    help="absolute joint value of a part (theta rad / d normalized units; "
+                    "repeatable; other parts stay at state A), instead of --state")
+    rr.add_argument("--camera", type=int, default=None,
+                    help="render from input camera K (cameras.json order)")
+    rr.add_argument("--azimuth", type=float, default=None,
+                    help="degrees about the estimated up, 0 = camera 0's side (default 0)")
+    rr.add_argument("--elevation", type=float, default=None,
+                    help="degrees above the horizontal (default: camera 0's)")
+    rr.add_argument("--distance", type=float, default=None,
+                    help="from the object's centre, normalized units (default: camera 0's)")
+    mode = rr.add_mutually_exclusive_group()
+    mode.add_argument("--sweep", action="store_true", help="animate the articulation")
+    mode.add_argument("--orbit", action="store_true", help="animate a turn around the object")
+    rr.add_argument("--frames", type=int, default=24, help="frames of a sweep/orbit")
+    rr.add_argument("--fps", type=int, default=10)
+    rr.add_argument("--out", required=True, help="image (.png) or animation (.gif/.mp4) file")
+    rr.set_defaults(fn=cmd_render)
 
     sub.add_parser("data", help="build datasets (artsplat data --help)", add_help=False)
     sub.add_parser("convert-weights", help="VGGT/AnySplat weights -> checkpoint "

@@ -37,6 +37,7 @@ def test_ply_has_inria_layout(recon, tmp_path):
     assert names[9:54] == [f"f_rest_{i}" for i in range(45)]
     assert names[54:] == ["opacity", "scale_0", "scale_1", "scale_2",
                           "rot_0", "rot_1", "rot_2", "rot_3"]
+    assert "part" not in export.read_ply(path)
     i = 7
     np.testing.assert_allclose(v["opacity"][i], np.log(g["opacities"][i] / (1 - g["opacities"][i])),
                                rtol=1e-4)
@@ -113,3 +114,16 @@ def test_orbit_cameras_look_at_the_object_upright(recon):
         np.testing.assert_allclose(pc[:2], 0.0, atol=1e-5)   # centre on the optical axis
         assert pc[2] > 0
         np.testing.assert_allclose(-e[1, :3], up, atol=1e-5)  # same up as camera 0, no roll
+
+
+def test_ply_carries_part_labels_after_the_inria_fields(recon, tmp_path):
+    g = dict(articulate_to(recon, 0.0), part=recon.part)
+    path = export.write_ply(tmp_path / "g.ply", g)
+    v = PlyData.read(str(path))["vertex"]
+    names = [p.name for p in v.properties]
+    assert names[:62] == [p.name for p in PlyData.read(str(export.write_ply(
+        tmp_path / "plain.ply", articulate_to(recon, 0.0))))["vertex"].properties]
+    assert names[62:] == ["part"] and v["part"].dtype == np.float32
+    back = export.read_ply(path)
+    np.testing.assert_array_equal(back["part"], recon.part)
+    assert set(np.unique(back["part"])) == {0, 1, 2}

@@ -18,6 +18,7 @@ from plyfile import PlyData, PlyElement
 
 from artsplat_jax.infer.articulate import articulate_to
 from artsplat_jax.infer.reconstruction import Reconstruction
+from artsplat_jax.infer.reconstruction_file import save_reconstruction
 
 __all__ = [
     "write_ply", "read_ply", "joints_dict", "write_joints_json", "cameras_dict",
@@ -39,9 +40,14 @@ def write_ply(path, gaussians: dict) -> Path:
     Properties: x y z, nx ny nz (zeros), f_dc_0..2, f_rest_0..44 (degree 3, channel-major:
     f_rest_{c*15 + k-1} = coefficient k of channel c), opacity (logit), scale_0..2 (log of the
     std devs), rot_0..3 (w x y z, unit). SH beyond degree 3 is dropped; missing degrees are 0.
+    With a `part` entry, one more property `part` follows rot_3: the Gaussian's part label
+    (0 = static base, k = part k of joints.json), stored as float32 like every other property so
+    readers that assume a uniform float layout still parse the file (3DGS viewers ignore
+    properties they do not know).
 
     Args:
-      gaussians: dict(means [N,3], quats [N,4] wxyz, scales [N,3], opacities [N], sh [N,K,3]).
+      gaussians: dict(means [N,3], quats [N,4] wxyz, scales [N,3], opacities [N], sh [N,K,3],
+        optional part [N] int).
     """
     means = np.asarray(gaussians["means"], np.float32).reshape(-1, 3)
     n = means.shape[0]
@@ -59,6 +65,9 @@ def write_ply(path, gaussians: dict) -> Path:
             full[:, 1:, :].transpose(0, 2, 1).reshape(n, -1),
             _logit(gaussians["opacities"]).reshape(n, 1),
             np.log(np.maximum(scales, 1e-12)), quats]
+    if gaussians.get("part") is not None:
+        names.append("part")
+        cols.append(np.asarray(gaussians["part"]).reshape(n, 1))
     data = np.concatenate([np.asarray(c, np.float32).reshape(n, -1) for c in cols], 1)
     arr = np.empty(n, dtype=[(nm, "f4") for nm in names])
     for i, nm in enumerate(names):
@@ -72,8 +81,9 @@ def write_ply(path, gaussians: dict) -> Path:
 def read_ply(path) -> dict:
     """Read a 3DGS PLY (INRIA layout) back into activated parameters.
 
-    Returns dict(means [N,3], quats [N,4] wxyz unit, scales [N,3], opacities [N], sh [N,K,3])
-    with K = 1 + (number of f_rest fields) / 3.
+    Returns dict(means [N,3], quats [N,4] wxyz unit, scales [N,3], opacities [N], sh [N,K,3],
+    and part [N] int32 if the file has our `part` property) with K = 1 + (number of f_rest
+    fields) / 3.
     """
     v = PlyData.read(str(path))["vertex"].data
     names = v.dtype.names
@@ -90,9 +100,12 @@ def read_ply(path) -> dict:
         sh[:, 1:] = np.stack([col(nm) for nm in rest], -1).reshape(n, 3, k - 1).transpose(0, 2, 1)
     quats = np.stack([col(f"rot_{i}") for i in range(4)], -1)
     quats /= np.maximum(np.linalg.norm(quats, axis=-1, keepdims=True), 1e-12)
-    return dict(means=np.stack([col("x"), col("y"), col("z")], -1), quats=quats,
-                scales=np.exp(np.stack([col(f"scale_{i}") for i in range(3)], -1)),
-                opacities=1.0 / (1.0 + np.exp(-col("opacity"))), sh=sh)
+    out = dict(means=np.stack([col("x"), col("y"), col("z")], -1), quats=quats,
+               scales=np.exp(np.stack([col(f"scale_{i}") for i in range(3)], -1)),
+               opacities=1.0 / (1.0 + np.exp(-col("opacity"))), sh=sh)
+    if "part" in names:
+        out["part"] = np.rint(col("part")).astype(np.int32)
+    return out
 
 
 # ----------------------------------------------------------------------------- JSON
@@ -246,31 +259,13 @@ def _to_uint8(img):
 
 
 def orbit_cameras(recon: Reconstruction, n: int = 24, elevation_deg: float = 20.0):
-    """n cameras on a circle around the reconstruction's centre, looking at it, at the distance
-    of input camera 0, reusing its intrinsics. Returns (extrinsics [n,3,4], K [n,3,3])."""
-    center = np.median(recon.means, 0) if recon.num_gaussians else np.array([0, 0, 1.0])
-    c0 = -recon.extrinsics[0, 0, :, :3].T @ recon.extrinsics[0, 0, :, 3]
-    radius = max(float(np.linalg.norm(c0 - center)), 1e-3)
-    up = -recon.extrinsics[0, 0, 1, :3]  # camera 0's "up" (OpenCV y points down)
-    start = c0 - center
-    start -= (start @ up) * up
-    if np.linalg.norm(start) < 1e-6:
-        start = np.cross(up, [1.0, 0, 0])
-    start /= np.linalg.norm(start)
-    side = np.cross(up, start)
-    el = np.radians(elevation_deg)
-    exts = []
-    for a in np.linspace(0, 2 * np.pi, n, endpoint=False):
-        d = np.cos(a) * start + np.sin(a) * side
-        eye = center + radius * (np.cos(el) * d + np.sin(el) * up)
-        f = center - eye
-        f /= np.linalg.norm(f)
-        r = np.cross(f, up)  # OpenCV: x right = forward x up, y down = forward x right
-        r /= max(np.linalg.norm(r), 1e-9)
-        dn = np.cross(f, r)
-        R = np.stack([r, dn, f])
-        exts.append(np.concatenate([R, (-R @ eye)[:, None]], 1))
-    return np.stack(exts).astype(np.float32), np.tile(recon.intrinsics[0, 0], (n, 1, 1))
+    """n cameras on a circle around the reconstruction's centre about the estimated up
+    (`frame.estimate_up`), looking at it, at the distance of input camera 0, starting on its
+    side, reusing its intrinsics. Returns (extrinsics [n,3,4], K [n,3,3])."""
+    from artsplat_jax.infer.frame import view_camera
+
+    az = np.linspace(0.0, 360.0, n, endpoint=False)
+    return view_camera(recon, az, np.full(n, float(elevation_deg)))
 
 
 def write_sweep_gif(path, recon: Reconstruction, ts=None, view=(0, 0), fps: int = 10) -> Path:
@@ -360,14 +355,17 @@ def write_axis_overlays(out_dir, recon: Reconstruction, images) -> list:
 
 def export_all(out_dir, recon: Reconstruction, images=None, files=None, rbar=None,
                gifs: bool = True) -> dict:
-    """Everything into out_dir: gaussians_state{s}.ply per input state, joints.json,
-    cameras.json, URDF + meshes, sweep/orbit GIFs and axis PNGs (if images given)."""
+    """Everything into out_dir: gaussians_state{s}.ply per input state (with part labels),
+    reconstruction.npz, joints.json, cameras.json, URDF + meshes, sweep/orbit GIFs and axis
+    PNGs (if images given)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = {}
     for s in range(recon.num_states):
         written[f"ply_state{s}"] = write_ply(out_dir / f"gaussians_state{s}.ply",
-                                             articulate_to(recon, float(s)))
+                                             dict(articulate_to(recon, float(s)),
+                                                  part=recon.part))
+    written["reconstruction"] = save_reconstruction(out_dir / "reconstruction.npz", recon, rbar)
     written["joints"] = write_joints_json(out_dir / "joints.json", recon, rbar)
     written["cameras"] = write_cameras_json(out_dir / "cameras.json", recon, files)
     written["urdf"] = write_urdf(out_dir / "urdf", recon)

@@ -32,6 +32,9 @@ __all__ = ["rotate_sh", "transform_reconstruction", "to_first_camera", "estimate
 # azimuths. Below this relative value (about 6 deg of spread) the cameras do not pin up down
 # and camera 0's own up (-y, orthogonal to its x axis) is used instead.
 MIN_XAXIS_SPREAD = 0.1
+# Cameras whose mean elevation over the object is below this (sine of ~2 deg) do not tell up
+# from down; their own up vectors (-y) do.
+_MIN_SIN_ELEVATION = 0.035
 # Fraction of the lowest Gaussians (along up) ignored when placing the floor (outliers).
 _FLOOR_QUANTILE = 0.01
 
@@ -140,8 +143,9 @@ def estimate_up(extrinsics: np.ndarray, center=None) -> tuple[np.ndarray, str]:
       center: [3] a point of the object (default: camera 0's optical axis at depth 1); only
         used for the sign.
     Returns:
-      (up, source): source "cameras" (the common normal of the cameras' x axes) or "camera0"
-      (the x axes are nearly parallel, see MIN_XAXIS_SPREAD: camera 0's -y is used).
+      (up, source): source "cameras" (the common normal of the cameras' x axes, signed toward
+      the cameras; by their own -y if they are level with the object) or "camera0" (the x
+      axes are nearly parallel, see MIN_XAXIS_SPREAD: camera 0's -y made orthogonal to them).
     """
     E = np.asarray(extrinsics, np.float64).reshape(-1, 3, 4)
     R = E[:, :, :3]
@@ -156,10 +160,15 @@ def estimate_up(extrinsics: np.ndarray, center=None) -> tuple[np.ndarray, str]:
         up = up - (up @ xbar) * xbar
         source = "camera0"
     up = up / max(np.linalg.norm(up), 1e-12)
+    if source == "camera0":  # -y of camera 0: its sign is already right
+        return up, source
     centers = -np.einsum("nji,nj->ni", R, E[:, :, 3])   # -R^T t
     c = (centers[0] + R[0, 2] if center is None else np.asarray(center, np.float64))
-    height = float(((centers - c) @ up).sum())
-    if abs(height) < 1e-9:  # cameras on the object's equator: fall back to their own up (-y)
+    rel = centers - c
+    # sine of the cameras' mean elevation over the object, signed by the candidate up
+    height = float((rel @ up).sum() / max(np.linalg.norm(rel, axis=1).sum(), 1e-12))
+    if abs(height) < _MIN_SIN_ELEVATION:
+        # cameras about level with the object: a roll-free camera's own up (-y) points up
         height = float((-R[:, 1, :] @ up).sum())
     return (up if height >= 0 else -up), source
 
