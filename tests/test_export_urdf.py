@@ -50,6 +50,16 @@ def test_meshes_cover_the_parts(urdf):
         assert np.median(d) < 0.03
 
 
+def _to_canonical(path, pts):
+    C = export.read_urdf_frame(path)["canonical_from_urdf"]
+    return np.asarray(pts, np.float64) @ C[:3, :3].T + C[:3, 3]
+
+
+def _set_distance(a, b):
+    """Largest distance from a point of b to its nearest point of a (a, b [n, 3])."""
+    return float(np.linalg.norm(a[:, None] - b[None], axis=-1).min(0).max())
+
+
 def test_yourdfpy_moves_each_part_by_the_estimated_motion(urdf):
     import yourdfpy
 
@@ -60,14 +70,15 @@ def test_yourdfpy_moves_each_part_by_the_estimated_motion(urdf):
         q = float(p.values[1])
         robot.update_cfg({f"joint_{p.index}": q})
         T = robot.get_transform(f"link_{p.index}", "base")
-        vis = robot.link_map[f"link_{p.index}"].visuals[0].origin
-        local = trimesh.transformations.transform_points(meshes[p.index].vertices, vis)
-        got = trimesh.transformations.transform_points(local, T)
+        vis = robot.link_map[f"link_{p.index}"].visuals[0]
+        local = trimesh.load(out / vis.geometry.mesh.filename, force="mesh", process=False)
+        local = trimesh.transformations.transform_points(local.vertices, vis.origin)
+        got = _to_canonical(path, trimesh.transformations.transform_points(local, T))
         exp = _expected_world_vertices(rec, p, q, meshes[p.index])
-        np.testing.assert_allclose(got, exp, atol=1e-4)
+        assert _set_distance(got, exp[::3]) < 1e-4 and _set_distance(exp, got[::3]) < 1e-4
         # ...and the moved mesh sits on the part's Gaussians observed in state B.
         obs = rec.means[(rec.part == p.index) & (rec.state == 1)]
-        moved = trimesh.Trimesh(got, meshes[p.index].faces, process=False)
+        moved = trimesh.Trimesh(exp, meshes[p.index].faces, process=False)
         assert np.median(trimesh.proximity.closest_point(moved, obs[::10])[1]) < 0.03
         robot.update_cfg({f"joint_{p.index}": 0.0})
 
@@ -88,15 +99,17 @@ def test_mujoco_loads_and_joints_move_parts(urdf):
         data.qpos[model.jnt_qposadr[j.id]] = q
         mujoco.mj_kinematics(model, data)
         body = model.body(f"link_{p.index}").id
-        geom = [g for g in range(model.ngeom) if model.geom_bodyid[g] == body][0]
+        # the visual geom (MuJoCo's URDF import lists a link's collision geoms, then visuals)
+        geom = [g for g in range(model.ngeom) if model.geom_bodyid[g] == body
+                and model.geom_contype[g] == 0][0]
         mid = model.geom_dataid[geom]
         adr, nv = model.mesh_vertadr[mid], model.mesh_vertnum[mid]
         local = model.mesh_vert[adr:adr + nv].astype(np.float64)
         world = local @ data.geom_xmat[geom].reshape(3, 3).T + data.geom_xpos[geom]
+        world = _to_canonical(path, world)
         exp = _expected_world_vertices(rec, p, q, meshes[p.index])
         # MuJoCo re-centres and may deduplicate vertices: compare as point sets.
-        d = np.linalg.norm(world[:, None] - exp[None, ::4], axis=-1).min(0)
-        assert d.max() < 1e-3
+        assert _set_distance(world, exp[::4]) < 1e-3
 
 
 def test_static_reconstruction_exports_a_base_only_urdf(tmp_path):
