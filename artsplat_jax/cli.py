@@ -71,7 +71,7 @@ def cmd_reconstruct(args) -> int:
                                           remove_background=not args.keep_background)
     steps.update(1)
     written = export.export_all(args.out, recon, images=images, files=files,
-                                gifs=not args.no_gifs)
+                                gifs=not args.no_gifs, urdf_scale=args.metric_scale)
     steps.update(1)
     steps.close()
     print(f"{recon.num_gaussians} Gaussians, {len(recon.parts)} moving part(s); "
@@ -118,6 +118,16 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+def _up_error_deg(recon, ex) -> float:
+    """Angle between the reconstruction's estimated up and the renderer's up (its world z) in
+    the example's canonical frame."""
+    from artsplat_jax.infer.frame import gravity_frame
+
+    gt = np.asarray(ex["world_to_canonical"], np.float64)[:3, :3] @ [0.0, 0.0, 1.0]
+    up = gravity_frame(recon)["up"]
+    return float(np.degrees(np.arccos(np.clip(up @ gt / np.linalg.norm(gt), -1.0, 1.0))))
+
+
 def cmd_demo(args) -> int:
     from artsplat_jax.data import build
     from artsplat_jax.data.pipeline import load_eval_example
@@ -150,12 +160,14 @@ def cmd_demo(args) -> int:
           f"({'oracle' if args.oracle else 'model'})")
     _print_parts(recon)
     export.export_all(out, recon, images=ex["images"], rbar=float(ex["rbar"]),
-                      gifs=not args.no_gifs)
+                      gifs=not args.no_gifs, urdf_scale=args.metric_scale)
     res = evaluate_reconstruction(recon, ex, EvalConfig(geometry=False), eps2d=eps2d)
+    res["up_error_deg"] = _up_error_deg(recon, ex)
     print(f"joint errors vs ground truth: {res['n_pred']} parts found of {res['n_gt']}; "
           f"Ang per GT part {np.round(res['ang_per_part'], 3).tolist()} deg, "
           f"Pos {np.round(res['pos_per_part'], 4).tolist()} (normalized units)")
     print(f"target-view PSNR {res['psnr']:.2f} dB, SSIM {res['ssim']:.3f}")
+    print(f"estimated up (the URDF's +z) is {res['up_error_deg']:.2f} deg from the true up")
     (out / "demo_metrics.json").write_text(json.dumps(res, indent=1, default=float))
     print(f"outputs in {out}")
     return 0
@@ -223,6 +235,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--size", type=int, default=None, help="input width, a multiple of 14 (default: 448, or the model's "
                    "img_size if smaller)")
     r.add_argument("--no-gifs", action="store_true", help="skip the sweep/orbit GIFs")
+    r.add_argument("--metric-scale", type=float, default=1.0, metavar="M",
+                   help="URDF lengths = normalized units x M (e.g. metres per normalized "
+                   "unit, for a metric twin; default 1)")
     r.add_argument("--keep-background", action="store_true",
                    help="make Gaussians of every pixel (default: the plain backdrop connected "
                    "to the image border is left out, see docs/formats.md)")
@@ -256,6 +271,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--oracle", action="store_true", help="use GT instead of the model")
     d.add_argument("--checkpoint", default=None, help="checkpoint folder (default: bundled tiny)")
     d.add_argument("--no-gifs", action="store_true")
+    d.add_argument("--metric-scale", type=float, default=1.0, metavar="M",
+                   help="URDF lengths = normalized units x M (default 1)")
     common(d)
     d.set_defaults(fn=cmd_demo)
 

@@ -10,7 +10,7 @@ from artsplat_jax import cli
 
 
 @pytest.mark.parametrize("cmd", [[], ["reconstruct"], ["evaluate"], ["demo"], ["data"],
-                                 ["convert-weights"]])
+                                 ["convert-weights"], ["render"]])
 def test_help(cmd, capsys):
     with pytest.raises(SystemExit) as e:
         cli.main(cmd + ["--help"])
@@ -72,7 +72,7 @@ def test_reconstruct_end_to_end_with_a_tiny_model(tmp_path, ckpt):
     assert joints["num_states"] == 2 and len(cams["cameras"]) == 4
     assert cams["image_size"] == [42, 56]
     for f in ("gaussians_state0.ply", "gaussians_state1.ply", "sweep.gif", "orbit.gif",
-              "urdf/artsplat_object.urdf", "axes/axes_s1_v1.png"):
+              "urdf/artsplat_object.urdf", "axes/axes_s1_v1.png", "reconstruction.npz"):
         assert (out / f).is_file(), f
 
 
@@ -84,3 +84,36 @@ def test_demo_oracle_end_to_end(tmp_path, capsys):
     assert "parts found of" in out
     m = json.loads((tmp_path / "d" / "demo_metrics.json").read_text())
     assert m["n_pred"] == m["n_gt"] == 1 and m["ang"] < 1.0
+    assert m["up_error_deg"] < 5.0                    # the oracle twin's up is the true up
+    _check_twin(tmp_path / "d")
+
+
+def _check_twin(out):
+    """The demo's URDF simulates 1 s at rest within its limits, gravity along the estimated
+    down, and the saved reconstruction re-renders."""
+    import mujoco
+    from _sim_helpers import simulate_at_rest
+
+    from artsplat_jax.infer import export, frame
+    from artsplat_jax.infer.reconstruction_file import load_reconstruction
+
+    urdf = out / "urdf" / "artsplat_object.urdf"
+    r = simulate_at_rest(urdf)
+    assert r["contacts_at_rest"] == 0 and r["finite"]
+    assert r["max_limit_violation"] < 5e-3
+    rec, info = load_reconstruction(out)
+    assert r["max_body_travel"] < float(np.ptp(rec.means, 0).max())
+    C = export.read_urdf_frame(urdf)["canonical_from_urdf"]
+    g = C[:3, :3] @ mujoco.MjModel.from_xml_path(str(urdf)).opt.gravity
+    np.testing.assert_allclose(g / np.linalg.norm(g), -frame.gravity_frame(rec)["up"], atol=1e-6)
+    np.testing.assert_allclose(info["up"], frame.gravity_frame(rec)["up"], atol=1e-9)
+    assert cli.main(["render", str(out), "--state", "0.5", "--azimuth", "45",
+                     "--out", str(out / "r.png")]) == 0
+    assert (out / "r.png").is_file()
+
+
+@pytest.mark.slow
+def test_demo_model_end_to_end_twin_simulates(tmp_path, capsys):
+    assert cli.main(["demo", "--out", str(tmp_path / "d"), "--no-progress", "--no-gifs"]) == 0
+    assert "estimated up" in capsys.readouterr().out
+    _check_twin(tmp_path / "d")
