@@ -71,7 +71,14 @@ def rotate_sh(sh: np.ndarray, R: np.ndarray) -> np.ndarray:
     M[0, :] = 0.0
     M[:, 0] = 0.0
     M[0, 0] = 1.0
-    return np.einsum("jk,mkc->mjc", M, sh.astype(np.float64)).astype(np.float32)
+    # bands do not mix: one BLAS product per band (band l has 2l + 1 coefficients)
+    M = M.astype(np.float32)
+    out = np.empty_like(sh)
+    out[:, 0] = sh[:, 0]
+    for band in range(1, deg + 1):
+        a, b = band * band, (band + 1) * (band + 1)
+        out[:, a:b] = np.tensordot(sh[:, a:b], M[a:b, a:b], axes=([1], [1])).transpose(0, 2, 1)
+    return out
 
 
 def _rigid(T):
