@@ -1,4 +1,4 @@
-"""The `artsplat` command: reconstruct, evaluate, data, convert-weights, demo.
+"""The `artsplat` command: reconstruct, evaluate, data, convert-weights, demo, render.
 
   artsplat reconstruct INPUT_DIR --out OUT           # INPUT_DIR/<state>/<images>
   artsplat reconstruct --images a.png b.png c.png d.png --states A A B B --out OUT
@@ -6,6 +6,7 @@
   artsplat data --out ROOT --test 20                 # = python -m artsplat_jax.data.build
   artsplat convert-weights --input vggt.safetensors --output CKPT
   artsplat demo --out OUT [--oracle]
+  artsplat render OUT --state 0.5 [--azimuth A --elevation E | --camera K] --out img.png
 Each sub-command has --help. -q: only warnings, errors and results; -v: also library logs.
 reconstruct and demo refuse a non-empty --out unless --overwrite (which replaces only the files
 they write there).
@@ -151,11 +152,13 @@ def cmd_reconstruct(args) -> int:
     steps.update(1)
     model = predict.load_model(args.checkpoint)
     steps.update(1)
-    recon, _ = predict.reconstruct_images(model, images, _post_config(args))
+    recon, _ = predict.reconstruct_images(model, images, _post_config(args),
+                                          remove_background=not args.keep_background)
     steps.update(1)
     if args.overwrite:
         _clear_outputs(args.out, export.EXPORT_OUTPUTS)
-    export.export_all(args.out, recon, images=images, files=files, gifs=not args.no_gifs)
+    export.export_all(args.out, recon, images=images, files=files, gifs=not args.no_gifs,
+                      urdf_scale=args.metric_scale)
     steps.update(1)
     steps.close()
     _say(f"{recon.num_gaussians} Gaussians, {len(recon.parts)} moving part(s); post-processing "
@@ -206,6 +209,16 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+def _up_error_deg(recon, ex) -> float:
+    """Angle between the reconstruction's estimated up and the renderer's up (its world z) in
+    the example's canonical frame."""
+    from artsplat_jax.infer.frame import gravity_frame
+
+    gt = np.asarray(ex["world_to_canonical"], np.float64)[:3, :3] @ [0.0, 0.0, 1.0]
+    up = gravity_frame(recon)["up"]
+    return float(np.degrees(np.arccos(np.clip(up @ gt / np.linalg.norm(gt), -1.0, 1.0))))
+
+
 def cmd_demo(args) -> int:
     from artsplat_jax.data import build
     from artsplat_jax.data.pipeline import load_eval_example
@@ -251,14 +264,17 @@ def cmd_demo(args) -> int:
          f"({'oracle' if args.oracle else 'model'})")
     _print_parts(recon)
     export.export_all(out, recon, images=ex["images"], rbar=float(ex["rbar"]),
-                      gifs=not args.no_gifs)
+                      gifs=not args.no_gifs, urdf_scale=args.metric_scale)
     res = evaluate_reconstruction(recon, ex, EvalConfig(geometry=False), eps2d=eps2d)
     # Pos is defined for revolute GT joints only: the others print n/a (null in the JSON).
     ang = ", ".join(f"{a:.3g}" for a in res["ang_per_part"])
     pos = ", ".join("n/a" if p is None else f"{p:.4g}" for p in res["pos_per_part"])
+    res["up_error_deg"] = _up_error_deg(recon, ex)
     print(f"joint errors vs ground truth: {res['n_pred']} parts found of {res['n_gt']}; "
           f"Ang per GT part [{ang}] deg, Pos [{pos}] (normalized units; n/a: prismatic)")
-    print(f"target-view PSNR {res['psnr']:.2f} dB, SSIM {res['ssim']:.3f}")
+    print(f"target-view PSNR {res['psnr']:.2f} dB (over the pixels an input view sees "
+          f"{res['psnr_seen']:.2f} dB), SSIM {res['ssim']:.3f}")
+    print(f"estimated up (the URDF's +z) is {res['up_error_deg']:.2f} deg from the true up")
     io_json.write(out / "demo_metrics.json", res)
     n, listing = _count_outputs(out, owned)
     print(f"wrote {n} files to {out}: {listing}")
@@ -273,6 +289,45 @@ def _add_verbosity(p, default):
     p.add_argument("-q", "--quiet", action="count", default=default,
                    help="less output: no progress bars or info lines, only warnings, errors "
                    "and results")
+
+
+def _joint_targets(specs):
+    out = {}
+    for spec in specs or []:
+        key, sep, val = spec.partition("=")
+        try:
+            out[int(key)] = float(val)
+        except ValueError:
+            raise ValueError(f"--joint {spec!r}: expected PART=VALUE, e.g. --joint 1=0.8 "
+                             "(theta in rad or d in normalized units)") from None
+        if not sep:
+            raise ValueError(f"--joint {spec!r}: expected PART=VALUE")
+    return out
+
+
+def cmd_render(args) -> int:
+    from artsplat_jax.infer import rerender
+    from artsplat_jax.infer.reconstruction_file import load_reconstruction
+
+    recon, _ = load_reconstruction(args.reconstruction)
+    state = _joint_targets(args.joint) if args.joint else args.state
+    view = dict(camera=args.camera, azimuth=args.azimuth, elevation=args.elevation,
+                distance=args.distance)
+    if args.sweep:
+        if args.joint:
+            return _err("--sweep moves every part through its states; it takes no --joint")
+        path = rerender.save_frames(args.out, rerender.sweep_frames(recon, args.frames, **view),
+                                    args.fps)
+    elif args.orbit:
+        if args.camera is not None or args.azimuth is not None:
+            return _err("--orbit goes all around: give --elevation/--distance, not --camera "
+                        "or --azimuth")
+        path = rerender.save_frames(args.out, rerender.orbit_frames(
+            recon, state, args.frames, args.elevation, args.distance), args.fps)
+    else:
+        path = rerender.save_image(args.out, rerender.render_view(recon, state, **view))
+    print(f"wrote {path}")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -310,6 +365,12 @@ def build_parser() -> argparse.ArgumentParser:
                    "img_size if smaller)")
     r.add_argument("--no-gifs", action="store_true", help="skip the sweep/orbit GIFs and MP4s")
     overwrite(r)
+    r.add_argument("--metric-scale", type=float, default=1.0, metavar="M",
+                   help="URDF lengths = normalized units x M (e.g. metres per normalized "
+                   "unit, for a metric twin; default 1)")
+    r.add_argument("--keep-background", action="store_true",
+                   help="make Gaussians of every pixel (default: the plain backdrop connected "
+                   "to the image border is left out, see docs/formats.md)")
     common(r)
     r.set_defaults(fn=cmd_reconstruct)
 
@@ -341,8 +402,38 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--checkpoint", default=None, help="checkpoint folder (default: bundled tiny)")
     d.add_argument("--no-gifs", action="store_true", help="skip the sweep/orbit GIFs and MP4s")
     overwrite(d)
+    d.add_argument("--metric-scale", type=float, default=1.0, metavar="M",
+                   help="URDF lengths = normalized units x M (default 1)")
     common(d)
     d.set_defaults(fn=cmd_demo)
+
+    rr = sub.add_parser("render", help="re-render a saved reconstruction at any state/view",
+                        description="Re-articulate and re-render the reconstruction.npz that "
+                        "`reconstruct`/`demo` wrote, without the model: one image, an "
+                        "articulation sweep or an orbit (.png; .gif or .mp4).")
+    rr.add_argument("reconstruction", help="an output folder of reconstruct/demo, or its "
+                    "reconstruction.npz")
+    rr.add_argument("--state", type=float, default=0.0,
+                    help="articulation t: 0 = state A, 1 = state B, in between interpolates, "
+                    "outside extrapolates (default 0)")
+    rr.add_argument("--joint", action="append", metavar="PART=VALUE",
+                    help="absolute joint value of a part (theta rad / d normalized units; "
+                    "repeatable; other parts stay at state A), instead of --state")
+    rr.add_argument("--camera", type=int, default=None,
+                    help="render from input camera K (cameras.json order)")
+    rr.add_argument("--azimuth", type=float, default=None,
+                    help="degrees about the estimated up, 0 = camera 0's side (default 0)")
+    rr.add_argument("--elevation", type=float, default=None,
+                    help="degrees above the horizontal (default: camera 0's)")
+    rr.add_argument("--distance", type=float, default=None,
+                    help="from the object's centre, normalized units (default: camera 0's)")
+    mode = rr.add_mutually_exclusive_group()
+    mode.add_argument("--sweep", action="store_true", help="animate the articulation")
+    mode.add_argument("--orbit", action="store_true", help="animate a turn around the object")
+    rr.add_argument("--frames", type=int, default=24, help="frames of a sweep/orbit")
+    rr.add_argument("--fps", type=int, default=10)
+    rr.add_argument("--out", required=True, help="image (.png) or animation (.gif/.mp4) file")
+    rr.set_defaults(fn=cmd_render)
 
     sub.add_parser("data", help="build datasets (artsplat data --help)", add_help=False)
     sub.add_parser("convert-weights", help="VGGT/AnySplat weights -> checkpoint "

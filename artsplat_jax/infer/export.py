@@ -18,12 +18,14 @@ from plyfile import PlyData, PlyElement
 from artsplat_jax import io_json
 from artsplat_jax.infer.articulate import _filled_values, articulate_to, part_targets
 from artsplat_jax.infer.reconstruction import Reconstruction
+from artsplat_jax.infer.reconstruction_file import save_reconstruction
 
 __all__ = [
     "write_ply", "read_ply", "joints_dict", "write_joints_json", "cameras_dict",
     "write_cameras_json", "part_meshes", "write_urdf", "write_animation", "sweep_targets",
     "unobserved_motion", "motion_note", "write_sweep", "write_orbit", "write_sweep_gif",
     "write_orbit_gif", "write_axis_overlays", "orbit_cameras", "export_all", "EXPORT_OUTPUTS",
+    "urdf_frame", "read_urdf_frame", "URDF_DENSITY", "URDF_DAMPING_TIME",
 ]
 
 # What `export_all` writes into its folder (glob patterns; folders count as a whole). The CLI's
@@ -45,9 +47,14 @@ def write_ply(path, gaussians: dict) -> Path:
     Properties: x y z, nx ny nz (zeros), f_dc_0..2, f_rest_0..44 (degree 3, channel-major:
     f_rest_{c*15 + k-1} = coefficient k of channel c), opacity (logit), scale_0..2 (log of the
     std devs), rot_0..3 (w x y z, unit). SH beyond degree 3 is dropped; missing degrees are 0.
+    With a `part` entry, one more property `part` follows rot_3: the Gaussian's part label
+    (0 = static base, k = part k of joints.json), stored as float32 like every other property so
+    readers that assume a uniform float layout still parse the file (3DGS viewers ignore
+    properties they do not know).
 
     Args:
-      gaussians: dict(means [N,3], quats [N,4] wxyz, scales [N,3], opacities [N], sh [N,K,3]).
+      gaussians: dict(means [N,3], quats [N,4] wxyz, scales [N,3], opacities [N], sh [N,K,3],
+        optional part [N] int).
     """
     means = np.asarray(gaussians["means"], np.float32).reshape(-1, 3)
     n = means.shape[0]
@@ -65,6 +72,9 @@ def write_ply(path, gaussians: dict) -> Path:
             full[:, 1:, :].transpose(0, 2, 1).reshape(n, -1),
             _logit(gaussians["opacities"]).reshape(n, 1),
             np.log(np.maximum(scales, 1e-12)), quats]
+    if gaussians.get("part") is not None:
+        names.append("part")
+        cols.append(np.asarray(gaussians["part"]).reshape(n, 1))
     data = np.concatenate([np.asarray(c, np.float32).reshape(n, -1) for c in cols], 1)
     arr = np.empty(n, dtype=[(nm, "f4") for nm in names])
     for i, nm in enumerate(names):
@@ -78,8 +88,9 @@ def write_ply(path, gaussians: dict) -> Path:
 def read_ply(path) -> dict:
     """Read a 3DGS PLY (INRIA layout) back into activated parameters.
 
-    Returns dict(means [N,3], quats [N,4] wxyz unit, scales [N,3], opacities [N], sh [N,K,3])
-    with K = 1 + (number of f_rest fields) / 3.
+    Returns dict(means [N,3], quats [N,4] wxyz unit, scales [N,3], opacities [N], sh [N,K,3],
+    and part [N] int32 if the file has our `part` property) with K = 1 + (number of f_rest
+    fields) / 3.
     """
     v = PlyData.read(str(path))["vertex"].data
     names = v.dtype.names
@@ -96,9 +107,12 @@ def read_ply(path) -> dict:
         sh[:, 1:] = np.stack([col(nm) for nm in rest], -1).reshape(n, 3, k - 1).transpose(0, 2, 1)
     quats = np.stack([col(f"rot_{i}") for i in range(4)], -1)
     quats /= np.maximum(np.linalg.norm(quats, axis=-1, keepdims=True), 1e-12)
-    return dict(means=np.stack([col("x"), col("y"), col("z")], -1), quats=quats,
-                scales=np.exp(np.stack([col(f"scale_{i}") for i in range(3)], -1)),
-                opacities=1.0 / (1.0 + np.exp(-col("opacity"))), sh=sh)
+    out = dict(means=np.stack([col("x"), col("y"), col("z")], -1), quats=quats,
+               scales=np.exp(np.stack([col(f"scale_{i}") for i in range(3)], -1)),
+               opacities=1.0 / (1.0 + np.exp(-col("opacity"))), sh=sh)
+    if "part" in names:
+        out["part"] = np.rint(col("part")).astype(np.int32)
+    return out
 
 
 # ----------------------------------------------------------------------------- JSON
@@ -180,6 +194,15 @@ def write_cameras_json(path, recon: Reconstruction, files=None) -> Path:
 
 
 # ----------------------------------------------------------------------------- URDF
+# Links get a mass from their collision pieces at this density (kg/m^3 when --metric-scale
+# makes URDF lengths metres; a wooden-furniture value) ...
+URDF_DENSITY = 500.0
+# ... and viscous joint damping with this time constant (s): damping = (inertia about the axis,
+# or mass for a slider) / tau, so a part pulled by gravity settles instead of swinging.
+URDF_DAMPING_TIME = 0.1
+_MIN_MASS = 1e-4  # a link without collision pieces still needs a positive mass to simulate
+
+
 def closed_target(recon: Reconstruction) -> dict:
     """Target with every part at value 0 (the closed configuration, URDF q = 0)."""
     return {p.index: 0.0 for p in recon.parts}
@@ -187,8 +210,8 @@ def closed_target(recon: Reconstruction) -> dict:
 
 def part_meshes(recon: Reconstruction, target=None, mesher=None) -> list:
     """One trimesh per link (index 0 = base, k = part k) of the Gaussians at `target`
-    (default: closed). `mesher(means, scales, opacities) -> Trimesh` defaults to
-    `eval.meshing.density_mesh`."""
+    (default: closed), canonical frame. `mesher(means, scales, opacities) -> Trimesh` defaults
+    to `eval.meshing.density_mesh`."""
     from artsplat_jax.eval.meshing import density_mesh
 
     mesher = mesher or density_mesh
@@ -208,58 +231,170 @@ def _limits(part) -> tuple[float, float]:
     return lo, hi
 
 
-def write_urdf(out_dir, recon: Reconstruction, name: str = "artsplat_object",
-               meshes=None) -> Path:
-    """Write `<name>.urdf` plus `meshes/link_k.obj` into out_dir.
+def urdf_frame(recon: Reconstruction, scale: float = 1.0) -> dict:
+    """The URDF's frame: gravity-aligned (`frame.gravity_frame`: z up, object on z = 0),
+    lengths x scale. Returns dict(urdf_from_canonical [4, 4] (p_urdf = scale (R p_c + t)),
+    canonical_from_urdf [4, 4], up [3] canonical, up_source)."""
+    from artsplat_jax.infer.frame import gravity_frame
 
-    Links: `base` (static part, index 0) and `link_k` per part. Joint `joint_k` (revolute or
-    prismatic) has origin = pivot (revolute; 0 for prismatic), axis = part axis, limits covering
-    [min(0, observed), max(observed)], and joint position q = the absolute theta (rad) / d
-    (normalized units) of the paper's joint map, so q = 0 is the closed configuration. Each
-    child's mesh is the part at q = 0 expressed in its link frame (visual origin = -pivot), so
-    at q = 0 everything sits where the reconstruction is. A <mujoco> block lets MuJoCo's URDF
-    importer find the meshes.
+    g = gravity_frame(recon)
+    S = np.diag([scale, scale, scale, 1.0])
+    u_from_c = S @ np.linalg.inv(g["canonical_from_gravity"])
+    return dict(urdf_from_canonical=u_from_c, canonical_from_urdf=np.linalg.inv(u_from_c),
+                up=g["up"], up_source=g["up_source"])
+
+
+def read_urdf_frame(path) -> dict:
+    """The frame of a URDF we wrote: dict(camera_pose [4, 4] rigid, the `camera_0` link's pose
+    in the URDF (URDF units), scale (URDF units per normalized unit), canonical_from_urdf
+    [4, 4] (p_canonical = camera_pose^-1 p_urdf / scale; canonical = input camera 0))."""
+    import re
+    import xml.etree.ElementTree as ET
+
+    import trimesh
+
+    text = Path(path).read_text()
+    m = re.search(r"artsplat-scale:\s*([0-9.eE+-]+)", text)
+    if m is None:
+        raise ValueError(f"{path}: no artsplat-scale comment (not a URDF written by artsplat)")
+    scale = float(m.group(1))
+    for j in ET.fromstring(text).iter("joint"):
+        if j.get("name") == "camera_0_joint":
+            o = j.find("origin")
+            T = trimesh.transformations.euler_matrix(
+                *[float(x) for x in o.get("rpy").split()], axes="sxyz")
+            T[:3, 3] = [float(x) for x in o.get("xyz").split()]
+            C = np.diag([1 / scale] * 3 + [1.0]) @ np.linalg.inv(T)
+            return dict(camera_pose=T, scale=scale, canonical_from_urdf=C)
+    raise ValueError(f"{path}: no camera_0_joint (not a URDF written by artsplat)")
+
+
+def _fmt(v):
+    return " ".join(f"{float(x):.9g}" for x in np.asarray(v).reshape(-1))
+
+
+def write_urdf(out_dir, recon: Reconstruction, name: str = "artsplat_object",
+               meshes=None, scale: float = 1.0) -> Path:
+    """Write `<name>.urdf` plus `meshes/link_k.obj` (visual) and `meshes/link_k_col_i.obj`
+    (convex collision pieces) into out_dir.
+
+    Frame: gravity-aligned (`urdf_frame`): z is the estimated up, so a simulator's default
+    gravity (0, 0, -g) pulls along the estimated down; the object stands on z = 0. Lengths are
+    normalized units x `scale` (e.g. metres per normalized unit for a metric twin). A fixed
+    `camera_0` link sits at input camera 0's pose (OpenCV axes: x right, y down, z forward),
+    which is the canonical frame of joints.json / cameras.json / the PLYs (`read_urdf_frame`).
+
+    Links: `base` (static part, index 0; fixed to the world) and `link_k` per part. Joint
+    `joint_k` (revolute or prismatic) has origin = pivot (revolute; 0 for prismatic), axis =
+    part axis, limits covering [min(0, observed), max(observed)] (prismatic x scale), joint
+    position q = theta (rad) / d (normalized units x scale) from the closed configuration, so
+    q = 0 is closed; damping from URDF_DAMPING_TIME. Each child's visual mesh is the part at
+    q = 0 in its link frame, so at q = 0 everything sits where the reconstruction is. Collision
+    geometry: convex pieces that leave a gap to every other link at q = 0 (`infer.collision`);
+    inertia from those pieces at URDF_DENSITY. A <mujoco> block lets MuJoCo's URDF importer
+    find the meshes.
+
+    meshes: optional visual meshes (canonical frame, closed configuration), one per link.
     """
+    import trimesh
+
+    from artsplat_jax.infer import collision
+
+    if not (np.isfinite(scale) and scale > 0):
+        raise ValueError(f"write_urdf: scale must be a positive number, got {scale}")
     out_dir = Path(out_dir)
     (out_dir / "meshes").mkdir(parents=True, exist_ok=True)
+    fr = urdf_frame(recon, scale)
+    U = fr["urdf_from_canonical"]
+    Rs, tu = U[:3, :3], U[:3, 3]                       # scale x rotation, translation
+    R = Rs / scale
+    to_u = lambda p: np.asarray(p, np.float64) @ Rs.T + tu   # noqa: E731
     meshes = part_meshes(recon) if meshes is None else meshes
-    files = []
-    for k, mesh in enumerate(meshes):
-        fn = f"meshes/link_{k}.obj"
-        if len(mesh.faces) == 0:  # keep the link loadable: a tiny tetrahedron at its centroid
-            import trimesh
-            sel = recon.part == k
-            c = recon.means[sel].mean(0) if sel.any() else np.zeros(3)
+    closed = articulate_to(recon, closed_target(recon))["means"]
+    nlinks = len(recon.parts) + 1
+    pts = [to_u(closed[recon.part == k]) for k in range(nlinks)]
+    pieces = collision.link_collision_pieces(pts, scale)
+
+    origins = [np.zeros(3)]
+    axes = [None]
+    for p in recon.parts:
+        a = R @ np.asarray(p.axis, np.float64)
+        axes.append(a / np.linalg.norm(a))
+        origins.append(to_u(p.pivot) if p.joint_type == 1 else np.zeros(3))
+
+    def link(k, lname):
+        o = origins[k]
+        mesh = meshes[k].copy() if len(meshes[k].faces) else None
+        if mesh is None:  # keep the link loadable: a tiny tetrahedron at its centroid
+            c = closed[recon.part == k].mean(0) if (recon.part == k).any() else np.zeros(3)
             mesh = trimesh.creation.icosphere(subdivisions=0, radius=1e-3)
             mesh.apply_translation(c)
-        mesh.export(out_dir / fn)
-        files.append(fn)
+        mesh.vertices = to_u(mesh.vertices) - o
+        vis = f"meshes/link_{k}.obj"
+        mesh.export(out_dir / vis)
+        cols = []
+        for i, v in enumerate(pieces[k]):
+            fn = f"meshes/link_{k}_col_{i}.obj"
+            trimesh.convex.convex_hull(v - o).export(out_dir / fn)
+            cols.append(fn)
+        mp = collision.mass_properties([v - o for v in pieces[k]], URDF_DENSITY)
+        if mp is None:
+            c = (pts[k].mean(0) - o) if len(pts[k]) else np.zeros(3)
+            mp = (_MIN_MASS, c, np.eye(3) * _MIN_MASS * (0.01 * scale) ** 2)
+        mass, com, inertia = mp
+        xml = (f'  <link name="{lname}">\n'
+               f'    <inertial><origin xyz="{_fmt(com)}" rpy="0 0 0"/>'
+               f'<mass value="{mass:.9g}"/><inertia ixx="{inertia[0, 0]:.9g}" '
+               f'ixy="{inertia[0, 1]:.9g}" ixz="{inertia[0, 2]:.9g}" iyy="{inertia[1, 1]:.9g}" '
+               f'iyz="{inertia[1, 2]:.9g}" izz="{inertia[2, 2]:.9g}"/></inertial>\n'
+               f'    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><mesh '
+               f'filename={quoteattr(vis)}/></geometry></visual>\n')
+        for fn in cols:
+            xml += (f'    <collision><origin xyz="0 0 0" rpy="0 0 0"/><geometry><mesh '
+                    f'filename={quoteattr(fn)}/></geometry></collision>\n')
+        return xml + "  </link>\n", mass, com, inertia
 
-    def link(lname, mesh_file, offset):
-        o = " ".join(f"{x:.9g}" for x in offset)
-        geo = f'<geometry><mesh filename={quoteattr(mesh_file)}/></geometry>'
-        return (f'  <link name="{lname}">\n'
-                f'    <inertial><origin xyz="0 0 0"/><mass value="1.0"/>'
-                f'<inertia ixx="1e-3" ixy="0" ixz="0" iyy="1e-3" iyz="0" izz="1e-3"/></inertial>\n'
-                f'    <visual><origin xyz="{o}" rpy="0 0 0"/>{geo}</visual>\n'
-                f'    <collision><origin xyz="{o}" rpy="0 0 0"/>{geo}</collision>\n'
-                f'  </link>\n')
+    import trimesh.transformations as tf
 
+    cam_rpy = tf.euler_from_matrix(R, axes="sxyz")      # camera 0's pose: rotation R, at tu
+    C = fr["canonical_from_urdf"]
     xml = [f'<?xml version="1.0"?>\n<robot name="{name}">\n',
+           "  <!-- artsplat: gravity-aligned frame, z = estimated up (from the input cameras: "
+           f"{fr['up_source']}), object on z = 0.\n"
+           f"       artsplat-scale: {scale:.9g} (URDF length units per normalized unit)\n"
+           "       canonical_from_urdf (p_canonical = M p_urdf; canonical = input camera 0's "
+           "OpenCV frame, link camera_0):\n"
+           + "".join(f"       [{_fmt(row)}]\n" for row in C) + "  -->\n",
            '  <mujoco><compiler meshdir="." strippath="false" discardvisual="false" '
-           'balanceinertia="true"/></mujoco>\n',
-           link("base", files[0], (0, 0, 0))]
-    for p in recon.parts:
-        pivot = np.asarray(p.pivot, float) if p.joint_type == 1 else np.zeros(3)
-        xml.append(link(f"link_{p.index}", files[p.index], -pivot))
+           'balanceinertia="true"/></mujoco>\n']
+    base_xml = link(0, "base")[0]
+    xml.append(base_xml)
+    xml.append('  <link name="camera_0"/>\n'
+               '  <joint name="camera_0_joint" type="fixed">\n'
+               '    <parent link="base"/><child link="camera_0"/>\n'
+               f'    <origin xyz="{_fmt(tu)}" rpy="{_fmt(cam_rpy)}"/>\n'
+               '  </joint>\n')
+    for k, p in enumerate(recon.parts, start=1):
+        lx, mass, com, inertia = link(k, f"link_{p.index}")
+        xml.append(lx)
         lo, hi = _limits(p)
-        jt = "revolute" if p.joint_type == 1 else "prismatic"
+        a = axes[k]
+        if p.joint_type == 1:
+            jt = "revolute"
+            r = com - (com @ a) * a            # COM offset from the hinge line
+            eff = float(a @ inertia @ a + mass * (r @ r))
+        else:
+            jt = "prismatic"
+            lo, hi = lo * scale, hi * scale
+            eff = mass
+        damping = eff / URDF_DAMPING_TIME
         xml.append(
             f'  <joint name="joint_{p.index}" type="{jt}">\n'
             f'    <parent link="base"/><child link="link_{p.index}"/>\n'
-            f'    <origin xyz="{" ".join(f"{x:.9g}" for x in pivot)}" rpy="0 0 0"/>\n'
-            f'    <axis xyz="{" ".join(f"{x:.9g}" for x in p.axis)}"/>\n'
+            f'    <origin xyz="{_fmt(origins[k])}" rpy="0 0 0"/>\n'
+            f'    <axis xyz="{_fmt(a)}"/>\n'
             f'    <limit lower="{lo:.9g}" upper="{hi:.9g}" effort="10" velocity="1"/>\n'
+            f'    <dynamics damping="{damping:.9g}" friction="0"/>\n'
             f'  </joint>\n')
     xml.append("</robot>\n")
     path = out_dir / f"{name}.urdf"
@@ -273,31 +408,13 @@ def _to_uint8(img):
 
 
 def orbit_cameras(recon: Reconstruction, n: int = 24, elevation_deg: float = 20.0):
-    """n cameras on a circle around the reconstruction's centre, looking at it, at the distance
-    of input camera 0, reusing its intrinsics. Returns (extrinsics [n,3,4], K [n,3,3])."""
-    center = np.median(recon.means, 0) if recon.num_gaussians else np.array([0, 0, 1.0])
-    c0 = -recon.extrinsics[0, 0, :, :3].T @ recon.extrinsics[0, 0, :, 3]
-    radius = max(float(np.linalg.norm(c0 - center)), 1e-3)
-    up = -recon.extrinsics[0, 0, 1, :3]  # camera 0's "up" (OpenCV y points down)
-    start = c0 - center
-    start -= (start @ up) * up
-    if np.linalg.norm(start) < 1e-6:
-        start = np.cross(up, [1.0, 0, 0])
-    start /= np.linalg.norm(start)
-    side = np.cross(up, start)
-    el = np.radians(elevation_deg)
-    exts = []
-    for a in np.linspace(0, 2 * np.pi, n, endpoint=False):
-        d = np.cos(a) * start + np.sin(a) * side
-        eye = center + radius * (np.cos(el) * d + np.sin(el) * up)
-        f = center - eye
-        f /= np.linalg.norm(f)
-        r = np.cross(f, up)  # OpenCV: x right = forward x up, y down = forward x right
-        r /= max(np.linalg.norm(r), 1e-9)
-        dn = np.cross(f, r)
-        R = np.stack([r, dn, f])
-        exts.append(np.concatenate([R, (-R @ eye)[:, None]], 1))
-    return np.stack(exts).astype(np.float32), np.tile(recon.intrinsics[0, 0], (n, 1, 1))
+    """n cameras on a circle around the reconstruction's centre about the estimated up
+    (`frame.estimate_up`), looking at it, at the distance of input camera 0, starting on its
+    side, reusing its intrinsics. Returns (extrinsics [n,3,4], K [n,3,3])."""
+    from artsplat_jax.infer.frame import view_camera
+
+    az = np.linspace(0.0, 360.0, n, endpoint=False)
+    return view_camera(recon, az, np.full(n, float(elevation_deg)))
 
 
 def write_animation(path, frames, fps: int = 10) -> Path:
@@ -440,19 +557,22 @@ def write_axis_overlays(out_dir, recon: Reconstruction, images) -> list:
 
 
 def export_all(out_dir, recon: Reconstruction, images=None, files=None, rbar=None,
-               gifs: bool = True) -> dict:
-    """Everything into out_dir: gaussians_state{s}.ply per input state, joints.json,
-    cameras.json, URDF + meshes, sweep/orbit GIFs and MP4s (`gifs`) and axis PNGs (if images
-    given). See EXPORT_OUTPUTS for the names."""
+               gifs: bool = True, urdf_scale: float = 1.0) -> dict:
+    """Everything into out_dir: gaussians_state{s}.ply per input state (with part labels),
+    reconstruction.npz, joints.json, cameras.json, URDF + meshes, sweep/orbit GIFs and MP4s
+    (`gifs`) and axis PNGs (if images given). urdf_scale: URDF length units per normalized
+    unit. See EXPORT_OUTPUTS for the names."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = {}
     for s in range(recon.num_states):
         written[f"ply_state{s}"] = write_ply(out_dir / f"gaussians_state{s}.ply",
-                                             articulate_to(recon, float(s)))
+                                             dict(articulate_to(recon, float(s)),
+                                                  part=recon.part))
+    written["reconstruction"] = save_reconstruction(out_dir / "reconstruction.npz", recon, rbar)
     written["joints"] = write_joints_json(out_dir / "joints.json", recon, rbar)
     written["cameras"] = write_cameras_json(out_dir / "cameras.json", recon, files)
-    written["urdf"] = write_urdf(out_dir / "urdf", recon)
+    written["urdf"] = write_urdf(out_dir / "urdf", recon, scale=urdf_scale)
     if gifs:
         written["sweep"] = write_sweep(out_dir / "sweep", recon)
         written["orbit"] = write_orbit(out_dir / "orbit", recon)
