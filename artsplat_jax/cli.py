@@ -178,9 +178,10 @@ def _oracle_fn():
 
 def _model_fn(checkpoint, post):
     from artsplat_jax.infer import predict
+    from artsplat_jax.splat import EPS2D
 
     model = predict.load_model(checkpoint)
-    return lambda ex: (predict.reconstruct_images(model, ex["images"], post)[0], 0.3)
+    return lambda ex: (predict.reconstruct_images(model, ex["images"], post)[0], EPS2D)
 
 
 def cmd_evaluate(args) -> int:

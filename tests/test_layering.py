@@ -15,20 +15,14 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent / "artsplat_jax"
 
-LAYERS = (("geometry",), ("splat", "model", "data"), ("losses",), ("train", "infer"), ("eval",),
-          ("cli",))
+LAYERS = (("geometry", "io_json"), ("splat", "model", "data"), ("losses",), ("train", "infer"),
+          ("eval",), ("cli",))
 LAYER = {pkg: i for i, names in enumerate(LAYERS) for pkg in names}
 
 # Upward edges that remain because the importing file belongs to another engineer's work in
 # progress; each names its file and why. Remove an entry once its import is changed (the test
 # below fails while an entry is stale, so they cannot linger).
-KNOWN_EXCEPTIONS = {
-    ("infer", "eval"): (
-        "infer/export.py imports eval.meshing.density_mesh (in part_meshes); the mesher moved to "
-        "geometry.surfaces (eval.meshing re-exports it), and infer/export.py is being split by "
-        "issue 14: its import should read `from artsplat_jax.geometry.surfaces import "
-        "density_mesh`."),
-}
+KNOWN_EXCEPTIONS = {}
 
 
 def _package_of(path: Path, root: Path) -> str:

@@ -211,8 +211,8 @@ def closed_target(recon: Reconstruction) -> dict:
 def part_meshes(recon: Reconstruction, target=None, mesher=None) -> list:
     """One trimesh per link (index 0 = base, k = part k) of the Gaussians at `target`
     (default: closed), canonical frame. `mesher(means, scales, opacities) -> Trimesh` defaults
-    to `eval.meshing.density_mesh`."""
-    from artsplat_jax.eval.meshing import density_mesh
+    to `geometry.surfaces.density_mesh`."""
+    from artsplat_jax.geometry.surfaces import density_mesh
 
     mesher = mesher or density_mesh
     g = articulate_to(recon, closed_target(recon) if target is None else target)

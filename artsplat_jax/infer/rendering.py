@@ -6,13 +6,14 @@ import numpy as np
 
 from artsplat_jax.infer.articulate import articulate_to
 from artsplat_jax.infer.reconstruction import Reconstruction
+from artsplat_jax.splat import EPS2D
 
 __all__ = ["render_gaussians", "render_state"]
 
 
 def render_gaussians(gaussians: dict, extrinsics: np.ndarray, intrinsics: np.ndarray,
                      height: int, width: int, background=(1.0, 1.0, 1.0),
-                     batch: int = 4, eps2d: float = 0.3) -> dict:
+                     batch: int = 4, eps2d: float = EPS2D) -> dict:
     """Render Gaussians from C cameras.
 
     Args:
