@@ -57,6 +57,17 @@ def quantile_filtered_mean(values, mask, quantile=0.98, min_elements=1000, hard_
   return masked_mean(v, final)
 
 
+def confidence_regression(err, conf, mask, cfg):
+  """VGGT's confidence-weighted regression terms of residual norms err [...] with predicted
+  confidence conf [...] > 0 over mask: (mean(γ e c − α log c), mean(e)), both quantile-filtered
+  (`quantile_filtered_mean` with cfg.quantile / cfg.min_elements). -> ([], [])."""
+  # log is guarded so a (wrongly) non-positive confidence gives a large finite loss, not NaN.
+  conf_term = cfg.gamma * err * conf - cfg.alpha * jnp.log(jnp.maximum(conf, 1e-6))
+  kw = dict(quantile=cfg.quantile, min_elements=cfg.min_elements)
+  return (quantile_filtered_mean(zero_nonfinite(conf_term), mask, **kw),
+          quantile_filtered_mean(zero_nonfinite(err), mask, **kw))
+
+
 def huber(x, delta=1.0):
   """Huber loss of residuals x [...]: x²/2 for |x| <= delta, delta (|x| − delta/2) beyond."""
   ax = jnp.abs(x)

@@ -17,7 +17,7 @@ elements never triggers at our sizes and is not implemented.
 
 import jax.numpy as jnp
 
-from artsplat_jax.losses._masked import field, quantile_filtered_mean, zero_nonfinite
+from artsplat_jax.losses._masked import confidence_regression, field
 
 
 def gradient_loss(pred, gt, mask, n_scales=4, hard_max=100.0):
@@ -62,14 +62,8 @@ def depth_loss(preds, batch, cfg):
                      f"mask {mask.shape} must agree ([S,V,H,W])")
   h, w = gt.shape[-2:]
   pred, conf, gt, mask = (x.reshape(-1, h, w) for x in (pred, conf, gt, mask))
-  err = jnp.abs(gt - pred)
-  # log is guarded so a (wrongly) non-positive confidence gives a large finite loss, not NaN.
-  conf_term = cfg.gamma * err * conf - cfg.alpha * jnp.log(jnp.maximum(conf, 1e-6))
-  kw = dict(quantile=cfg.quantile, min_elements=cfg.min_elements)
-  out = dict(
-      depth_conf=quantile_filtered_mean(zero_nonfinite(conf_term), mask, **kw),
-      depth_reg=quantile_filtered_mean(zero_nonfinite(err), mask, **kw),
-      depth_grad=gradient_loss(pred, gt, mask, n_scales=cfg.grad_scales),
-  )
+  c, r = confidence_regression(jnp.abs(gt - pred), conf, mask, cfg)
+  out = dict(depth_conf=c, depth_reg=r,
+             depth_grad=gradient_loss(pred, gt, mask, n_scales=cfg.grad_scales))
   out["depth"] = out["depth_conf"] + out["depth_reg"] + out["depth_grad"]
   return out

@@ -17,8 +17,8 @@ with e = ‖X̂ − X‖₂ per valid GT pixel and c the predicted confidence,
 
 import jax.numpy as jnp
 
-from artsplat_jax.geometry import safe_normalize
-from artsplat_jax.losses._masked import field, masked_mean, quantile_filtered_mean, zero_nonfinite
+from artsplat_jax.geometry import safe_norm, safe_normalize
+from artsplat_jax.losses._masked import confidence_regression, field, masked_mean
 
 
 def point_map_normals(points, mask):
@@ -84,16 +84,10 @@ def points_loss(preds, batch, cfg):
   h, w = mask.shape[-2:]
   pred, gt = pred.reshape(-1, h, w, 3), gt.reshape(-1, h, w, 3)
   conf, mask = conf.reshape(-1, h, w), mask.reshape(-1, h, w)
-  # ‖·‖ through a where: the residual is exactly 0 on background pixels, whose sqrt has an
+  # safe norm: the residual is exactly 0 on background pixels, where a plain sqrt has an
   # infinite derivative (they are masked out of the mean, but 0 · inf is NaN).
-  sq = jnp.sum(jnp.square(gt - pred), -1)
-  err = jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
-  conf_term = cfg.gamma * err * conf - cfg.alpha * jnp.log(jnp.maximum(conf, 1e-6))
-  kw = dict(quantile=cfg.quantile, min_elements=cfg.min_elements)
-  out = dict(
-      points_conf=quantile_filtered_mean(zero_nonfinite(conf_term), mask, **kw),
-      points_reg=quantile_filtered_mean(zero_nonfinite(err), mask, **kw),
-      points_normal=normal_loss(pred, gt, mask, n_scales=cfg.normal_scales),
-  )
+  c, r = confidence_regression(safe_norm(gt - pred), conf, mask, cfg)
+  out = dict(points_conf=c, points_reg=r,
+             points_normal=normal_loss(pred, gt, mask, n_scales=cfg.normal_scales))
   out["points"] = out["points_conf"] + out["points_reg"] + out["points_normal"]
   return out
