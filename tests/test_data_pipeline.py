@@ -103,6 +103,18 @@ def test_on_the_fly_procedural_source():
   assert a[0]["joint_type"][0].tolist()[:2] == [0, 1]
 
 
+
+def test_procedural_map_is_thread_safe():
+  # grain calls one map instance from several threads, and with a repeated dataset the same
+  # object index can be in flight twice; each call must own its scratch folder. (The old shared
+  # folder lost a texture file mid-write once in CI; this does not reproduce that race
+  # reliably, it pins that concurrent calls, same index included, work.)
+  from concurrent.futures import ThreadPoolExecutor
+  tf = pipeline.RenderProceduralExample(("laptop", "box_with_lid"), 28, 1, 1, 8, seed=0)
+  with ThreadPoolExecutor(4) as pool:
+    outs = list(pool.map(lambda i: tf.random_map(i % 2, np.random.default_rng(i)), range(8)))
+  assert all(o["mask"].any() for o in outs)
+
 @pytest.mark.slow
 def test_worker_processes_match_in_process(root):
   a = _take(iter(pipeline.make_dataset(_cfg(root))), 3)

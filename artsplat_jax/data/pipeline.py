@@ -14,7 +14,6 @@ i, i + n, ... of the split (before shuffling), so hosts never overlap.
 from __future__ import annotations
 
 import dataclasses
-import shutil
 import tempfile
 from pathlib import Path
 
@@ -299,45 +298,39 @@ class RenderProceduralExample(grain.transforms.RandomMap):
   def __init__(self, categories, size, num_states, num_views, max_parts, seed):
     self.categories = tuple(categories)
     self.size, self.S, self.V, self.max_parts, self.seed = size, num_states, num_views, max_parts, seed
-    self._tmp = None
 
   def random_map(self, index, rng: np.random.Generator):
     index = int(index)
     cat = self.categories[index % len(self.categories)]
-    if self._tmp is None:
-      self._tmp = tempfile.TemporaryDirectory(prefix="artsplat_proc_")
-    folder = Path(self._tmp.name) / f"o{index}"
-    generate_object(cat, self.seed * 1_000_003 + index, folder)
-    obj = load_object(folder)
-    plan = build.plan_object(obj, build.TRAIN, f"otf{self.seed}/{index}")
-    st = rng.choice(len(plan["states"]), self.S, replace=False)
-    H = W = self.size
-    K = cameras.intrinsics(H, W, plan["fov"])
-    fr = {k: [] for k in ("rgb", "depth", "part")}
-    ext = []
-    for s in st:
-      vs = rng.choice(plan["extrinsics"].shape[1], self.V, replace=False)
-      scene = render.build_scene(obj, plan["states"][s], plan["center"], plan["scale"])
-      out = render.render_views(scene, None, plan["extrinsics"][s, vs], K, H, W)
-      for k in fr:
-        fr[k].append(out[k])
-      ext.append(plan["extrinsics"][s, vs])
-    meta = build.joint_meta(obj, plan)
+    # One private folder per call: grain runs this map on several threads, and a folder shared
+    # through `self` raced (two threads could each create one; the one overwritten was
+    # garbage-collected, deleting its files under the other thread's writer).
+    with tempfile.TemporaryDirectory(prefix="artsplat_proc_") as tmp:
+      folder = Path(tmp) / f"o{index}"
+      generate_object(cat, self.seed * 1_000_003 + index, folder)
+      obj = load_object(folder)
+      plan = build.plan_object(obj, build.TRAIN, f"otf{self.seed}/{index}")
+      st = rng.choice(len(plan["states"]), self.S, replace=False)
+      H = W = self.size
+      K = cameras.intrinsics(H, W, plan["fov"])
+      fr = {k: [] for k in ("rgb", "depth", "part")}
+      ext = []
+      for s in st:
+        vs = rng.choice(plan["extrinsics"].shape[1], self.V, replace=False)
+        scene = render.build_scene(obj, plan["states"][s], plan["center"], plan["scale"])
+        out = render.render_views(scene, None, plan["extrinsics"][s, vs], K, H, W)
+        for k in fr:
+          fr[k].append(out[k])
+        ext.append(plan["extrinsics"][s, vs])
+      meta = build.joint_meta(obj, plan)
     j = meta["joints"]
     J = len(j["types"])
     vals = np.asarray(meta["values"], np.float64).reshape(-1, J)
-    # the folder is only needed to load the object; drop it so the source never fills a disk
-    shutil.rmtree(folder, ignore_errors=True)
     return assemble_example(np.stack(fr["rgb"]), np.stack(fr["depth"]), np.stack(fr["part"]),
                             np.stack(ext), np.broadcast_to(K, (self.S, self.V, 3, 3)),
                             np.asarray(j["types"]), np.asarray(j["axes"]).reshape(J, 3),
                             np.asarray(j["pivots"]).reshape(J, 3), vals[st],
                             plan["states"][st], max_parts=self.max_parts, object_index=index)
-
-  def __getstate__(self):
-    d = dict(self.__dict__)
-    d["_tmp"] = None
-    return d
 
 
 def make_procedural_dataset(cfg: PipelineConfig) -> grain.IterDataset:
