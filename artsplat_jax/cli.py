@@ -126,7 +126,8 @@ def _print_parts(recon) -> None:
 def cmd_reconstruct(args) -> int:
     from tqdm import tqdm
 
-    from artsplat_jax.infer import export, images as img_io, predict
+    from artsplat_jax.infer import export, predict
+    from artsplat_jax.infer import images as img_io
 
     # Everything cheap first (arguments, output folder, checkpoint config, images), so a bad
     # input is refused before the seconds-long model load.
@@ -221,10 +222,10 @@ def _up_error_deg(recon, ex) -> float:
 
 
 def cmd_demo(args) -> int:
+    from artsplat_jax import io_json
     from artsplat_jax.data import build
     from artsplat_jax.data.pipeline import load_eval_example
-    from artsplat_jax.eval.protocol import evaluate_reconstruction, EvalConfig
-    from artsplat_jax import io_json
+    from artsplat_jax.eval.protocol import EvalConfig, evaluate_reconstruction
     from artsplat_jax.infer import export, predict
 
     if args.size <= 0 or args.size % 14:

@@ -101,6 +101,7 @@ def _evaluate(setup, state, pool):
 
 def run_variant(variant, seed, args):
   import jax
+
   from artsplat_jax.train import loop
   from artsplat_jax.train import sharding as sh
   mesh = sh.make_mesh(1, 1, devices=jax.devices()[:1])

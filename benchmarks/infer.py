@@ -43,8 +43,8 @@ def load_eval_example_ok(root) -> bool:
 
 def bench_postprocess(size: int, repeats: int, cache: Path) -> dict:
     from artsplat_jax.infer.oracle import oracle_predictions
-    from artsplat_jax.infer.reconstruction import PostConfig, postprocess
     from artsplat_jax.infer.predict import raw_activation
+    from artsplat_jax.infer.reconstruction import PostConfig, postprocess
 
     ex = _eval_example(size, cache)
     pred = oracle_predictions(ex)

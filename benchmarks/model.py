@@ -23,7 +23,6 @@ buffers of the compiled program on the current backend.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import platform
 import sys
@@ -39,8 +38,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import optax  # noqa: E402
 
-from artsplat_jax.model import (ModelConfig, abstract_init, apply, init,  # noqa: E402
-                                trainable_mask)
+from artsplat_jax.model import ModelConfig, abstract_init, apply, init, trainable_mask  # noqa: E402
 
 GB = 1024 ** 3
 
@@ -103,6 +101,7 @@ def _legacy_chunked_attention(q, k, v, q_chunk=2048):
 def bench_components(size=224, frames=8, repeats=5, only=None) -> list:
   """Per-component min wall times (ms) of the VGGT-size model at `frames` × size²."""
   from flax import nnx
+
   from artsplat_jax.model.layers import dot_product_attention
   try:
     from artsplat_jax.model.attention import attention_reference
@@ -195,7 +194,7 @@ def bench_attention(tokens=2088, batch=1, rows=(), grad=False, repeats=3) -> lis
   # Compiled first, then timed round-robin (one call of each variant per round), so a burst of
   # load on the shared box hits every variant alike; min over rounds.
   compiled = []
-  for name, f in variants:
+  for _name, f in variants:
     g = (jax.jit(jax.grad(lambda q, k, v, f=f: jnp.sum(f(q, k, v) ** 2), argnums=(0, 1, 2)))
          if grad else jax.jit(f))
     c = g.lower(q, k, v).compile()

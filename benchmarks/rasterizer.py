@@ -47,6 +47,7 @@ def _pair_stats(args, size, out, tile_capacity, backend):
     before early termination) of the scene; numpy on the host."""
     import jax
     import numpy as np
+
     from artsplat_jax.splat.composite import PIXELS
     from artsplat_jax.splat.projection import project_gaussians
     from artsplat_jax.splat.tiles import tile_grid, tile_rects
@@ -102,6 +103,7 @@ def run_one(n, size, backend, repeats, dense, seed=0):
     import jax
     import jax.numpy as jnp
     import numpy as np
+
     from artsplat_jax import splat
     from artsplat_jax.splat.scenes import frustum_scene
 

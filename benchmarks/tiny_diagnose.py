@@ -38,8 +38,8 @@ def _rot_err_deg(Ra, Rb):
 
 def diagnose_object(model, ex):
   from artsplat_jax.data.example import world_points
-  from artsplat_jax.geometry import camera_centers
   from artsplat_jax.eval.metrics import psnr
+  from artsplat_jax.geometry import camera_centers
   from artsplat_jax.infer import predict as P
   from artsplat_jax.infer.rendering import render_gaussians
 

@@ -40,6 +40,7 @@ def tiny_config(stage, probe=None):
 
 def bench_step(args):
   import jax
+
   from artsplat_jax.train import data as data_lib
   from artsplat_jax.train import loop
   from artsplat_jax.train import sharding as sh
@@ -69,6 +70,7 @@ def bench_step(args):
 
 def bench_memory(args):
   import jax
+
   from artsplat_jax.train import loop
   from artsplat_jax.train import sharding as sh
   from artsplat_jax.train.synthetic import SyntheticSource

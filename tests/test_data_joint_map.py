@@ -25,7 +25,7 @@ def _example(obj, rng, S=2, V=3, fov=45.0):
   K = cameras.intrinsics(H, W, fov)
   scenes = [render.build_scene(obj, s) for s in states]
   r = max(np.linalg.norm(sc.tris.reshape(-1, 3), axis=-1).max() for sc in scenes)
-  for s, sc in zip(states, scenes):
+  for _s, sc in zip(states, scenes):
     ex, _, _ = cameras.training_cameras(rng, cameras.camera_distance(r, fov))
     ex = ex[rng.choice(48, V, replace=False)]
     out = render.render_views(sc, None, ex, K, H, W)

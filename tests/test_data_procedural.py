@@ -12,7 +12,6 @@ from artsplat_jax.data import render
 from artsplat_jax.data.assets import load_object
 from artsplat_jax.data.procedural import CATEGORIES, MAX_JOINTS, generate_object
 
-
 _articulate = jax.jit(geometry.articulate)
 
 
@@ -47,7 +46,6 @@ def test_gt_joint_moves_part_from_a_to_b(category, tmp_path):
     ma, mb = obj.meshes_at(sa), obj.meshes_at(sb)
     va, vb = obj.joint_values(sa), obj.joint_values(sb)
     np.testing.assert_array_equal(ma[0].vertices, mb[0].vertices)  # base is static
-    extent = 1.0 / scale
     for k, j in enumerate(obj.joints, start=1):
       # normalized frame, as the pipeline uses it
       pa = (ma[k].vertices - center) * scale
@@ -75,7 +73,7 @@ def test_deterministic_and_textured(tmp_path):
 
 def test_covers_revolute_prismatic_multi_joint_and_hinge_sides(tmp_path):
   types, counts, axes = set(), [], set()
-  for i, cat in enumerate(CATEGORIES):
+  for cat in CATEGORIES:
     for seed in range(4):
       obj = load_object(generate_object(cat, seed, tmp_path / f"{cat}{seed}"), load_meshes=False)
       types |= {j.type for j in obj.joints}

@@ -9,7 +9,6 @@ import pytest
 
 from artsplat_jax.data import build, cameras, render, store
 from artsplat_jax.data.assets import load_object
-from artsplat_jax.data.example import world_points
 
 FIX = Path(__file__).parent / "fixtures" / "partnet_mobility"
 
@@ -104,6 +103,7 @@ def _old_encode_frame(rgb, depth, part):
   decode both, to the same arrays."""
   import io
   import zlib
+
   from PIL import Image
   rgb8 = np.clip(np.round(np.asarray(rgb) * 255.0), 0, 255).astype(np.uint8)
   buf = io.BytesIO()
@@ -145,6 +145,7 @@ def test_fast_encoder_decodes_like_the_old_one(tmp_path):
 
 def test_png_writer_roundtrip_random():
   import io
+
   from PIL import Image
   rng = np.random.default_rng(1)
   for h, w in ((1, 1), (7, 13), (64, 3)):

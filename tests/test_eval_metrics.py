@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from artsplat_jax.eval.matching import (UNMATCHED_ANG, UNMATCHED_POS, JointSpec, match_parts)
+from artsplat_jax.eval.matching import UNMATCHED_ANG, UNMATCHED_POS, JointSpec, match_parts
 from artsplat_jax.eval.metrics import axis_angle_deg, axis_position, chamfer, psnr, ssim
 
 

@@ -10,8 +10,12 @@ import pytest
 from artsplat_jax.data import build
 from artsplat_jax.data.pipeline import load_eval_example
 from artsplat_jax.eval.protocol import EvalConfig, evaluate_reconstruction, evaluate_split
-from artsplat_jax.infer.oracle import (ORACLE_EPS2D, ORACLE_POST, oracle_predictions,
-                                       pixel_footprint_discs)
+from artsplat_jax.infer.oracle import (
+    ORACLE_EPS2D,
+    ORACLE_POST,
+    oracle_predictions,
+    pixel_footprint_discs,
+)
 from artsplat_jax.infer.reconstruction import postprocess
 
 

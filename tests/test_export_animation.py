@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 import pytest
-
 from _infer_helpers import synthetic_preds
+
 from artsplat_jax import io_json
 from artsplat_jax.infer import export
 from artsplat_jax.infer.reconstruction import PostConfig, postprocess

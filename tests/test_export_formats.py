@@ -4,9 +4,9 @@ import json
 
 import numpy as np
 import pytest
+from _infer_helpers import synthetic_preds
 from plyfile import PlyData
 
-from _infer_helpers import synthetic_preds
 from artsplat_jax.infer import export
 from artsplat_jax.infer.articulate import articulate_to
 from artsplat_jax.infer.reconstruction import PostConfig, postprocess

@@ -4,8 +4,8 @@ motion (the articulation transform of the reconstruction)."""
 import numpy as np
 import pytest
 import trimesh
-
 from _infer_helpers import synthetic_preds
+
 from artsplat_jax.infer import export
 from artsplat_jax.infer.articulate import articulate_to
 from artsplat_jax.infer.reconstruction import PostConfig, postprocess

@@ -2,9 +2,8 @@
 Gaussians turn with the frame (renders unchanged), up from roll-free cameras, viewing cameras."""
 
 import numpy as np
-import pytest
-
 from _infer_helpers import synthetic_preds
+
 from artsplat_jax import geometry
 from artsplat_jax.data import cameras
 from artsplat_jax.infer import frame

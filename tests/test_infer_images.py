@@ -4,8 +4,12 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from artsplat_jax.infer.images import (load_image, load_labelled_images, load_state_folders,
-                                       vggt_resize_crop)
+from artsplat_jax.infer.images import (
+    load_image,
+    load_labelled_images,
+    load_state_folders,
+    vggt_resize_crop,
+)
 
 
 def _save(path, arr, mode=None):

@@ -122,8 +122,9 @@ def test_missing_or_bad_weights(tmp_path):
 
 
 def test_trainer_refuses_without_weights(tmp_path):
-  from artsplat_jax.train import loop
   from train_helpers import smoke_config
+
+  from artsplat_jax.train import loop
   c = smoke_config()
   c.loss.weights.rgb = 1.0
   c.loss.rgb.lpips_path = str(tmp_path / "missing.npz")

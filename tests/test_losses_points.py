@@ -7,12 +7,11 @@ import jax.numpy as jnp
 import ml_collections
 import numpy as np
 import pytest
+from test_losses_terms import loss_cfg, make_example, perfect_preds
 
 from artsplat_jax import geometry as geo
 from artsplat_jax.losses import compute_losses, points_loss
 from artsplat_jax.losses.points import normal_loss, point_map_normals
-
-from test_losses_terms import loss_cfg, make_example, perfect_preds
 
 S, V, H, W = 2, 2, 14, 14
 

@@ -8,8 +8,15 @@ import numpy as np
 import pytest
 
 from artsplat_jax import geometry as geo
-from artsplat_jax.losses import (compute_losses, consistency_loss, depth_loss, gradient_loss,
-                                 joint_loss, pose_loss, smooth_loss)
+from artsplat_jax.losses import (
+  compute_losses,
+  consistency_loss,
+  depth_loss,
+  gradient_loss,
+  joint_loss,
+  pose_loss,
+  smooth_loss,
+)
 from artsplat_jax.losses._masked import huber, quantile_filtered_mean
 
 S, V, H, W, K = 2, 2, 14, 14, 4

@@ -75,7 +75,8 @@ def test_csa_keys_exclude_own_state():
   z = jnp.asarray(rng.normal(size=(3, 16)).astype(np.float32))
   f = rng.normal(size=(3, 5, 16)).astype(np.float32)
   a = csa(z, jnp.asarray(f))
-  f2 = f.copy(); f2[0] = rng.normal(size=(5, 16))   # (a constant shift would vanish in LN)
+  f2 = f.copy()
+  f2[0] = rng.normal(size=(5, 16))   # (a constant shift would vanish in LN)
   b = csa(z, jnp.asarray(f2))
   np.testing.assert_allclose(np.asarray(a[0]), np.asarray(b[0]), atol=1e-5)
   assert float(jnp.abs(a[1] - b[1]).max()) > 1e-3 and float(jnp.abs(a[2] - b[2]).max()) > 1e-3

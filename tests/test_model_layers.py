@@ -6,12 +6,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from flax import nnx
 
 from artsplat_jax.model.conv import ConvTranspose2d, resize_bilinear_align_corners
 from artsplat_jax.model.heads.dpt import dpt_pos_embed
-from artsplat_jax.model.layers import (LayerNorm, Linear, NumpyRngs, apply_rope_2d,
-                                       dot_product_attention, gelu, rope_positions)
+from artsplat_jax.model.layers import (
+  LayerNorm,
+  Linear,
+  NumpyRngs,
+  apply_rope_2d,
+  dot_product_attention,
+  gelu,
+  rope_positions,
+)
 from artsplat_jax.model.patch_embed import _aa_bicubic_weights, resize_pos_embed
 
 
@@ -90,7 +96,8 @@ def test_chunked_attention_equals_full():
   np.testing.assert_allclose(np.asarray(g1), np.asarray(g2), atol=1e-4)
   # Against the textbook formula.
   s = np.einsum("bhqd,bhkd->bhqk", q, k) / math.sqrt(8)
-  p = np.exp(s - s.max(-1, keepdims=True)); p /= p.sum(-1, keepdims=True)
+  p = np.exp(s - s.max(-1, keepdims=True))
+  p /= p.sum(-1, keepdims=True)
   np.testing.assert_allclose(np.asarray(dot_product_attention(q, k, v)),
                              np.einsum("bhqk,bhkd->bhqd", p, v), atol=1e-5)
 
@@ -113,7 +120,7 @@ def test_gelu_exact_and_layernorm_eps():
   np.testing.assert_allclose(np.asarray(gelu(x)), ref, atol=1e-6)
   # eps enters exactly: constant-plus-tiny input normalised with eps 1e-5 vs 1e-6 differs.
   v = jnp.array([[0.0, 1e-3, -1e-3, 0.0]])
-  a = np.asarray(LayerNorm(4, 1e-5)(v)); b = np.asarray(LayerNorm(4, 1e-6)(v))
+  a, b = np.asarray(LayerNorm(4, 1e-5)(v)), np.asarray(LayerNorm(4, 1e-6)(v))
   var = np.var(np.asarray(v))
   np.testing.assert_allclose(a, np.asarray(v) / np.sqrt(var + 1e-5), atol=1e-5)
   assert np.abs(a - b).max() > 1e-2

@@ -10,8 +10,17 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from artsplat_jax.model import (ALL_GROUPS, ModelConfig, abstract_init, apply, count_by_group,
-                                flat_params, init, param_groups, trainable_mask)
+from artsplat_jax.model import (
+  ALL_GROUPS,
+  ModelConfig,
+  abstract_init,
+  apply,
+  count_by_group,
+  flat_params,
+  init,
+  param_groups,
+  trainable_mask,
+)
 from artsplat_jax.model.weights import manifest_coverage
 
 FIX = Path(__file__).parent / "fixtures" / "model"

@@ -5,8 +5,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from artsplat_jax.model.conv import (resize_bilinear_align_corners,
-                                     resize_bilinear_align_corners_reference)
+from artsplat_jax.model.conv import (
+  resize_bilinear_align_corners,
+  resize_bilinear_align_corners_reference,
+)
 
 
 @pytest.mark.parametrize("shape,size", [((2, 5, 7, 3), (9, 13)), ((1, 8, 8, 4), (16, 16)),

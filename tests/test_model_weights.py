@@ -6,15 +6,18 @@ import json
 import struct
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
 import ml_dtypes
 import numpy as np
 import pytest
 
 from artsplat_jax.model import ModelConfig, flat_params
-from artsplat_jax.model.weights import (convert_state_dict, load_params, main, read_safetensors,
-                                        read_state_dict, save_params)
+from artsplat_jax.model.weights import (
+  convert_state_dict,
+  load_params,
+  main,
+  read_safetensors,
+  read_state_dict,
+)
 
 FIX = Path(__file__).parent / "fixtures" / "vggt_tiny" / "tiny_conv.npz"
 CFG = ModelConfig.vggt_tiny_fixture("conv")
@@ -98,7 +101,8 @@ def test_orbax_round_trip_and_cli(tmp_path):
   for k in a:   # converted tensors and the new parts' (seed-0) init both survive the round trip
     np.testing.assert_array_equal(np.asarray(a[k]), np.asarray(b[k]))
   # A source lacking pretrained tensors is refused unless --allow-missing.
-  sd = dict(read_state_dict(FIX)); sd.pop("depth_head.norm.bias")
+  sd = dict(read_state_dict(FIX))
+  sd.pop("depth_head.norm.bias")
   np.savez(tmp_path / "partial.npz", **{"sd/" + k: v for k, v in sd.items()})
   assert main(["--input", str(tmp_path / "partial.npz"), "--output", str(tmp_path / "c2"),
                "--config", str(cfg_file)]) == 2

@@ -2,12 +2,12 @@
 
 import numpy as np
 import pytest
-
 from _infer_helpers import synthetic_preds
+
 from artsplat_jax import cli
 from artsplat_jax.infer import export, rerender
 from artsplat_jax.infer.reconstruction import PostConfig, postprocess
-from artsplat_jax.infer.reconstruction_file import load_reconstruction, save_reconstruction
+from artsplat_jax.infer.reconstruction_file import load_reconstruction
 from artsplat_jax.infer.rendering import render_state
 
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from artsplat_jax import splat
-from artsplat_jax.splat.scenes import frustum_scene, orbit_viewmat
 from artsplat_jax.splat.composite import CompositeConfig
-from artsplat_jax.splat.tiles import bin_instances, tile_grid, tile_counts, tile_rects
 from artsplat_jax.splat.projection import project_gaussians
+from artsplat_jax.splat.scenes import frustum_scene, orbit_viewmat
+from artsplat_jax.splat.tiles import bin_instances, tile_counts, tile_grid, tile_rects
 
 H, W = 40, 56          # not multiples of 16: edge tiles are cropped
 N = 300

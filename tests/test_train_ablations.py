@@ -5,8 +5,8 @@ import importlib
 import importlib.util
 
 import pytest
-
 from train_helpers import ROOT
+
 from artsplat_jax.train import loop
 
 

@@ -6,9 +6,9 @@ import subprocess
 import sys
 
 import pytest
+from train_helpers import ROOT, smoke_config
 
 from artsplat_jax.train import loop
-from train_helpers import ROOT, smoke_config
 
 CONFIGS = sorted(p.stem for p in (ROOT / "configs").glob("*.py")
                  if p.stem not in ("__init__", "common"))

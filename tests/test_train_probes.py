@@ -8,12 +8,11 @@ import json
 import jax
 import numpy as np
 import pytest
+from train_helpers import ROOT, run_steps, smoke_config
 
 from artsplat_jax import model as model_lib
 from artsplat_jax.train import loop
 from artsplat_jax.train import sharding as sh
-from train_helpers import ROOT, run_steps, smoke_config
-
 from configs import tiny_probe, tiny_stage1
 
 

@@ -6,10 +6,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from train_helpers import run_steps, smoke_config
 
 from artsplat_jax import model as model_lib
 from artsplat_jax.train import sharding as sh
-from train_helpers import run_steps, smoke_config
 
 # Each test compiles the smoke model's train step (minutes on the shared 2-core box).
 pytestmark = pytest.mark.slow

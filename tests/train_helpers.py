@@ -29,9 +29,9 @@ def run_steps(config, mesh, n, *, start_batch=0):
   a host copy of the parameters before the first step.
   """
   import jax
+
   from artsplat_jax.train import data as data_lib
   from artsplat_jax.train import loop
-  from artsplat_jax.train import sharding as sh
   setup = loop.build(config, mesh)
   it = data_lib.make_iterator(config.data, "train", process_index=0, process_count=1)
   for _ in range(start_batch):

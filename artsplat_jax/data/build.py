@@ -269,7 +269,7 @@ def main(argv=None) -> int:
   bar.close()
   io_json.write(ep, errors)
   manifest = _write_manifest(root, jobs, args)
-  print(f"[build] done: " + ", ".join(f"{k} {len(v)}" for k, v in manifest["splits"].items())
+  print("[build] done: " + ", ".join(f"{k} {len(v)}" for k, v in manifest["splits"].items())
         + (f"; {len(errors)} failed (see {ep})" if errors else "; none failed"), flush=True)
   return len(errors)
 

@@ -69,7 +69,8 @@ def cylinder(p0, p1, radius, material, n=12, uv_scale=0.25):
   L = np.linalg.norm(ax)
   ax = ax / L
   t = np.array([1.0, 0, 0]) if abs(ax[0]) < 0.9 else np.array([0, 1.0, 0])
-  u = np.cross(ax, t); u /= np.linalg.norm(u)
+  u = np.cross(ax, t)
+  u /= np.linalg.norm(u)
   w = np.cross(ax, u)
   ang = np.linspace(0, 2 * np.pi, n + 1)
   ring = radius * (np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * w)  # [n+1, 3]
@@ -118,7 +119,7 @@ def _value_noise(rng, size, cells):
   i = x.astype(int)
   f = x - i
   f = f * f * (3 - 2 * f)
-  a = g[i][:, i]; b = g[i][:, i + 1]; c = g[i + 1][:, i]; d = g[i + 1][:, i + 1]
+  a, b, c, d = g[i][:, i], g[i][:, i + 1], g[i + 1][:, i], g[i + 1][:, i + 1]
   fx, fy = f[None, :], f[:, None]
   return (a * (1 - fx) + b * fx) * (1 - fy) + (c * (1 - fx) + d * fx) * fy
 
@@ -199,7 +200,7 @@ def write_object(out_dir, parts: list[PartSpec], materials: dict, *, category: s
   for mname, tex in materials.items():
     Image.fromarray(tex).save(out / "images" / f"{mname}.png", compress_level=1)
   body_link = f"link_{len(parts) - 1}"
-  urdf = [f'<?xml version="1.0" ?>', f'<robot name="procedural_{category}_{seed}">',
+  urdf = ['<?xml version="1.0" ?>', f'<robot name="procedural_{category}_{seed}">',
           '\t<link name="base"/>']
   joints_xml = []
   v2 = []

@@ -7,18 +7,39 @@ Quaternions are (w, x, y, z); cameras are OpenCV world-to-camera.
 
 from artsplat_jax.geometry._safe import safe_norm, safe_normalize, safe_sqrt
 from artsplat_jax.geometry.articulation import PRISMATIC, REVOLUTE, STATIC, articulate
-from artsplat_jax.geometry.camera import (camera_centers, compose_extrinsics,
-                                          depth_to_camera_points, extri_intri_to_pose_encoding,
-                                          invert_extrinsics, normalize_to_first_camera,
-                                          pixel_grid, pose_encoding_to_extri_intri,
-                                          project_points, to_homogeneous, transform_points,
-                                          unproject_depth, vggt_to_pixel_center_K)
+from artsplat_jax.geometry.camera import (
+                                          camera_centers,
+                                          compose_extrinsics,
+                                          depth_to_camera_points,
+                                          extri_intri_to_pose_encoding,
+                                          invert_extrinsics,
+                                          normalize_to_first_camera,
+                                          pixel_grid,
+                                          pose_encoding_to_extri_intri,
+                                          project_points,
+                                          to_homogeneous,
+                                          transform_points,
+                                          unproject_depth,
+                                          vggt_to_pixel_center_K,
+)
+from artsplat_jax.geometry.lines import (
+                                          axis_angle_error_deg,
+                                          closest_point_on_line,
+                                          line_distance,
+                                          perpendicular_distance,
+                                          plucker,
+)
 from artsplat_jax.geometry.parts import gaussians_to_state, part_joints, part_means
-from artsplat_jax.geometry.lines import (axis_angle_error_deg, closest_point_on_line,
-                                         line_distance, perpendicular_distance, plucker)
-from artsplat_jax.geometry.quaternion import (quat_conjugate, quat_from_axis_angle,
-                                              quat_multiply, quat_normalize, quat_to_rotmat,
-                                              rotmat_to_quat, wxyz_to_xyzw, xyzw_to_wxyz)
+from artsplat_jax.geometry.quaternion import (
+                                          quat_conjugate,
+                                          quat_from_axis_angle,
+                                          quat_multiply,
+                                          quat_normalize,
+                                          quat_to_rotmat,
+                                          rotmat_to_quat,
+                                          wxyz_to_xyzw,
+                                          xyzw_to_wxyz,
+)
 from artsplat_jax.geometry.rotation import rodrigues, rotation_angle, skew
 
 __all__ = [

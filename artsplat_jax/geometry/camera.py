@@ -15,8 +15,12 @@ Pixel conventions differ on purpose between the two places they meet:
 import jax.numpy as jnp
 
 from artsplat_jax.geometry._safe import safe_norm
-from artsplat_jax.geometry.quaternion import (quat_to_rotmat, rotmat_to_quat, wxyz_to_xyzw,
-                                              xyzw_to_wxyz)
+from artsplat_jax.geometry.quaternion import (
+  quat_to_rotmat,
+  rotmat_to_quat,
+  wxyz_to_xyzw,
+  xyzw_to_wxyz,
+)
 
 # FoV is clamped away from 0 so tan(fov / 2) never divides by zero (VGGT's head ends in a ReLU).
 _MIN_FOV = 1e-6

@@ -18,7 +18,7 @@ from typing import Any, Callable
 import numpy as np
 
 from artsplat_jax.infer.merge import voxel_merge
-from artsplat_jax.infer.parts import Part, PartConfig, discover_parts
+from artsplat_jax.infer.parts import PartConfig, discover_parts
 
 __all__ = ["PostConfig", "Reconstruction", "postprocess"]
 

@@ -45,8 +45,8 @@ def render_states(preds, batch, cfg):
   render ran out of its static pair/tile buckets (its image is then incomplete; the trainer logs
   it as `rgb_overflow` so a too-small bucket never goes unnoticed).
   """
-  from artsplat_jax.splat import render_views  # the rasterizer is only needed in stage 2
   from artsplat_jax.geometry.parts import gaussians_to_state
+  from artsplat_jax.splat import render_views  # the rasterizer is only needed in stage 2
 
   g = field(preds, "gaussians")
   jmap = field(preds, "joint_map")

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import functools
 import re
-from typing import Optional, Sequence
+from typing import Optional
 
 import jax
 import jax.numpy as jnp

@@ -374,10 +374,12 @@ def dot_product_attention(q, k, v, *, mask=None, q_chunk: int = 0,
     try:
       return attention_cudnn(q, k, v, mask=mask)
     except (ValueError, NotImplementedError, RuntimeError) as e:   # raised while tracing
-      warnings.warn(f"cuDNN attention unavailable ({e}); using the blockwise XLA version")
+      warnings.warn(f"cuDNN attention unavailable ({e}); using the blockwise XLA version",
+                    stacklevel=2)
   elif impl == "splash":
     try:
       return attention_splash(q, k, v, mask=mask)
     except (ValueError, NotImplementedError, RuntimeError, ImportError) as e:
-      warnings.warn(f"splash attention unavailable ({e}); using the blockwise XLA version")
+      warnings.warn(f"splash attention unavailable ({e}); using the blockwise XLA version",
+                    stacklevel=2)
   return attention_blockwise(q, k, v, mask=mask, max_rows=q_chunk)

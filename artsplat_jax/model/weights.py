@@ -27,7 +27,7 @@ import re
 import struct as _struct
 import sys
 from pathlib import Path
-from typing import Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
+from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 
 import jax
 import jax.numpy as jnp
@@ -35,7 +35,6 @@ import numpy as np
 from flax import nnx
 
 from artsplat_jax import io_json
-
 from artsplat_jax.model.artsplat import abstract_init, init, param_path, weight_layouts
 from artsplat_jax.model.config import ModelConfig
 

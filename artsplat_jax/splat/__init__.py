@@ -15,10 +15,17 @@ Building blocks (the XLA kernels; the native ones are internal to splat/cpu.py):
 projection.project_gaussians, sh.sh_basis / sh_to_color, tiles.bin_instances, composite.composite.
 """
 
-from artsplat_jax.splat.dense import render_dense
-from artsplat_jax.splat.api import (DEFAULT_MAX_ALPHA, RenderResult, bucket, plan_buckets,
-                                       render, render_retry, render_views)
+from artsplat_jax.splat.api import (
+                                       DEFAULT_MAX_ALPHA,
+                                       RenderResult,
+                                       bucket,
+                                       plan_buckets,
+                                       render,
+                                       render_retry,
+                                       render_views,
+)
 from artsplat_jax.splat.backends import Backend, backend_names, get_backend, register_backend
+from artsplat_jax.splat.dense import render_dense
 from artsplat_jax.splat.native import available as native_available
 from artsplat_jax.splat.projection import EPS2D
 from artsplat_jax.splat.sh import sh_basis, sh_to_color

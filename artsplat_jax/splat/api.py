@@ -16,9 +16,13 @@ import numpy as np
 from flax import struct
 
 from artsplat_jax.splat import native
-from artsplat_jax.splat.backends import Backend, get_backend, register_backend
-from artsplat_jax.splat.backends import resolve_backend  # noqa: F401 (re-exported)
-from artsplat_jax.splat.composite import PIXELS, CompositeConfig, composite
+from artsplat_jax.splat.backends import (
+    Backend,
+    get_backend,
+    register_backend,
+    resolve_backend,  # noqa: F401 (re-exported)
+)
+from artsplat_jax.splat.composite import CompositeConfig, composite
 from artsplat_jax.splat.projection import EPS2D, project_gaussians, view_directions
 from artsplat_jax.splat.sh import sh_degree_from_coeffs, sh_to_color
 from artsplat_jax.splat.tiles import TILE, TileGrid, bin_instances, tile_grid, tile_rects

@@ -13,10 +13,15 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from artsplat_jax.splat.projection import ALPHA_THRESHOLD, EPS2D
+from artsplat_jax.splat.api import (
+    DEFAULT_MAX_ALPHA,
+    RenderResult,
+    _check_inputs,
+    _finish,
+    _project_all,
+)
 from artsplat_jax.splat.composite import TRANSMITTANCE_THRESHOLD
-from artsplat_jax.splat.api import (DEFAULT_MAX_ALPHA, RenderResult, _check_inputs, _finish,
-                                       _project_all)
+from artsplat_jax.splat.projection import ALPHA_THRESHOLD, EPS2D
 
 _BLOCK = 64  # Gaussians per rematerialised block of the scan (bounds autodiff memory)
 

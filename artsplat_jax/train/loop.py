@@ -15,13 +15,10 @@ Phases of `run`:
 
 import dataclasses
 import json
-import math
 from pathlib import Path
 from typing import Any
 
 import jax
-import jax.numpy as jnp
-import numpy as np
 from tqdm import tqdm
 
 from artsplat_jax import model as model_lib

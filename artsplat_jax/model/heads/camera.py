@@ -12,8 +12,16 @@ import jax
 import jax.numpy as jnp
 from flax import nnx
 
-from artsplat_jax.model.layers import (Block, LayerNorm, Linear, Mlp, SiLU, as_dtype, call_block,
-                                       const)
+from artsplat_jax.model.layers import (
+  Block,
+  LayerNorm,
+  Linear,
+  Mlp,
+  SiLU,
+  as_dtype,
+  call_block,
+  const,
+)
 
 
 def activate_pose(p):
