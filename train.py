@@ -24,11 +24,16 @@ def main(argv):
   # orbax logs every checkpoint write at INFO through absl; keep the console for the progress bar.
   logging.set_verbosity(logging.WARNING)
   import jax
+
   if FLAGS.num_processes and FLAGS.num_processes > 1:
-    jax.distributed.initialize(coordinator_address=FLAGS.coordinator_address,
-                               num_processes=FLAGS.num_processes, process_id=FLAGS.process_id,
-                               initialization_timeout=120)
+    jax.distributed.initialize(
+      coordinator_address=FLAGS.coordinator_address,
+      num_processes=FLAGS.num_processes,
+      process_id=FLAGS.process_id,
+      initialization_timeout=120,
+    )
   import artsplat_jax.train
+
   artsplat_jax.train.run(FLAGS.config, FLAGS.workdir)
 
 

@@ -35,17 +35,22 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 VARIANTS = {
-    "full": "tiny_stage1",
-    "no_csa": "ablation_no_csa",
-    "no_state_token": "ablation_no_state_token",
-    "single_branch": "ablation_single_branch",
-    "single_stage": "ablation_single_stage",
+  "full": "tiny_stage1",
+  "no_csa": "ablation_no_csa",
+  "no_state_token": "ablation_no_state_token",
+  "single_branch": "ablation_single_branch",
+  "single_stage": "ablation_single_stage",
 }
 # Columns of the printed table: (metric key, header, format)
-COLUMNS = (("pose", "pose loss", "{:.3f}"), ("type_acc", "type acc", "{:.3f}"),
-           ("axis_err_deg", "axis err °", "{:.1f}"), ("pivot_err", "pivot err", "{:.3f}"),
-           ("theta_err_deg", "θ err °", "{:.1f}"),
-           ("depth_absrel", "depth AbsRel", "{:.3f}"), ("psnr", "PSNR (input views)", "{:.2f}"))
+COLUMNS = (
+  ("pose", "pose loss", "{:.3f}"),
+  ("type_acc", "type acc", "{:.3f}"),
+  ("axis_err_deg", "axis err °", "{:.1f}"),
+  ("pivot_err", "pivot err", "{:.3f}"),
+  ("theta_err_deg", "θ err °", "{:.1f}"),
+  ("depth_absrel", "depth AbsRel", "{:.3f}"),
+  ("psnr", "PSNR (input views)", "{:.2f}"),
+)
 
 
 def probe_config(variant, args, seed, *, rgb):
@@ -76,22 +81,26 @@ def _pool(c, split, n, mesh):
   """The first n batches of `split`, on the device once (every step and eval reuses them)."""
   from artsplat_jax.train import data as data_lib
   from artsplat_jax.train import sharding as sh
+
   it = data_lib.make_iterator(c.data, split, process_index=0, process_count=1)
   return [sh.to_global(next(it), mesh) for _ in range(n)]
 
 
 def _train(setup, state, pool, n, curve):
   import jax
+
   for i in range(n):
     state, m = setup.step_fn(state, pool[i % len(pool)], None)
     m = jax.device_get(m)
-    curve.append({k: round(float(m[k]), 5) for k in ("total", "joint", "pose", "depth", "rgb")
-                  if k in m})
+    curve.append(
+      {k: round(float(m[k]), 5) for k in ("total", "joint", "pose", "depth", "rgb") if k in m}
+    )
   return state
 
 
 def _evaluate(setup, state, pool):
   import jax
+
   acc = None
   for b in pool:
     m = {k: float(v) for k, v in jax.device_get(setup.eval_fn(state.params, b, None)).items()}
@@ -104,6 +113,7 @@ def run_variant(variant, seed, args):
 
   from artsplat_jax.train import loop
   from artsplat_jax.train import sharding as sh
+
   mesh = sh.make_mesh(1, 1, devices=jax.devices()[:1])
   single = variant == "single_stage"
   n1 = args.stage1 + args.stage2 if single else args.stage1
@@ -122,10 +132,17 @@ def run_variant(variant, seed, args):
     setup = loop.build(c2, mesh)
     state = _train(setup, setup.state.replace(params=state.params), fit, args.stage2, curve)
   train_s = time.perf_counter() - t0
-  return dict(variant=variant, seed=seed, config=VARIANTS[variant], args=vars(args),
-              train_s=round(train_s, 1), fit=_evaluate(setup, state, fit),
-              heldout=_evaluate(setup, state, held), curve=curve,
-              date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()))
+  return dict(
+    variant=variant,
+    seed=seed,
+    config=VARIANTS[variant],
+    args=vars(args),
+    train_s=round(train_s, 1),
+    fit=_evaluate(setup, state, fit),
+    heldout=_evaluate(setup, state, held),
+    curve=curve,
+    date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+  )
 
 
 def _mean_sd(xs, fmt):
@@ -136,8 +153,10 @@ def _mean_sd(xs, fmt):
 
 def table(results, variants):
   """Markdown table: per variant, fit / held-out metrics (mean±sd over the seeds run)."""
-  rows = ["| variant | " + " | ".join(f"{h} fit / held-out" for _, h, _ in COLUMNS) + " | runs |",
-          "|---|" + "---|" * (len(COLUMNS) + 1)]
+  rows = [
+    "| variant | " + " | ".join(f"{h} fit / held-out" for _, h, _ in COLUMNS) + " | runs |",
+    "|---|" + "---|" * (len(COLUMNS) + 1),
+  ]
   for v in variants:
     rs = [r for r in results if r["variant"] == v]
     if not rs:
@@ -184,9 +203,11 @@ def main(argv=None):
       r = run_variant(v, seed, args)
       path.write_text(json.dumps(r, separators=(",", ":")))
       results.append(r)
-      print(f"[ablations] {v} seed {seed}: {r['train_s']} s, fit "
-            + ", ".join(f"{k} {r['fit'][k]:.3f}" for k, _, _ in COLUMNS if k in r["fit"]),
-            flush=True)
+      print(
+        f"[ablations] {v} seed {seed}: {r['train_s']} s, fit "
+        + ", ".join(f"{k} {r['fit'][k]:.3f}" for k, _, _ in COLUMNS if k in r["fit"]),
+        flush=True,
+      )
   print(table(results, variants))
 
 

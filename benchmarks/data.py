@@ -33,6 +33,7 @@ def _render_worker(args):
   from artsplat_jax.data import build, cameras, render
   from artsplat_jax.data.assets import load_object
   from artsplat_jax.data.procedural import CATEGORIES, generate_object
+
   tmp = tempfile.mkdtemp()
   scenes = []
   for i, cat in enumerate(CATEGORIES):
@@ -71,61 +72,103 @@ def _render_worker(args):
 
 def bench_rays(a):
   with mp.get_context("spawn").Pool(a.workers) as pool:
-    res = pool.map(_render_worker, [(a.size, a.frames, 100 * k, a.batch, a.reference)
-                                    for k in range(a.workers)])
+    res = pool.map(
+      _render_worker, [(a.size, a.frames, 100 * k, a.batch, a.reference) for k in range(a.workers)]
+    )
   n = sum(r[0] for r in res)
   hits = sum(r[1] for r in res)
   wall = max(r[2] for r in res)
   cast = 1.0 if a.reference else sum(r[4] for r in res) / n
-  how = ("render_frame_reference" if a.reference else
-         f"render_views x {a.batch}" if a.batch > 1 else "render_frame")
-  print(f"rays ({how}): {a.workers} process(es), {n} rays (output pixels) at {a.size}^2 "
-        f"({hits / n:.0%} hit the object, {cast:.0%} cast) "
-        f"in {wall:.2f} s -> {n / wall / 1e6:.2f} M rays/s "
-        f"({n / sum(r[2] for r in res) / 1e6:.2f} M rays/s per process); per CPU second "
-        f"{n / sum(r[3] for r in res) / 1e6:.2f} M rays (x {a.workers} = "
-        f"{a.workers * n / sum(r[3] for r in res) / 1e6:.2f} M rays/s on {a.workers} idle cores)")
+  how = (
+    "render_frame_reference"
+    if a.reference
+    else f"render_views x {a.batch}"
+    if a.batch > 1
+    else "render_frame"
+  )
+  print(
+    f"rays ({how}): {a.workers} process(es), {n} rays (output pixels) at {a.size}^2 "
+    f"({hits / n:.0%} hit the object, {cast:.0%} cast) "
+    f"in {wall:.2f} s -> {n / wall / 1e6:.2f} M rays/s "
+    f"({n / sum(r[2] for r in res) / 1e6:.2f} M rays/s per process); per CPU second "
+    f"{n / sum(r[3] for r in res) / 1e6:.2f} M rays (x {a.workers} = "
+    f"{a.workers * n / sum(r[3] for r in res) / 1e6:.2f} M rays/s on {a.workers} idle cores)"
+  )
 
 
 def bench_build(a):
   from artsplat_jax.data import build
+
   out = a.out or tempfile.mkdtemp(prefix="bench_build_")
   if os.path.exists(out) and not a.out:
     shutil.rmtree(out)
   r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
   s0 = resource.getrusage(resource.RUSAGE_SELF)
   t0 = time.perf_counter()
-  fails = build.main(["--out", out, "--train", str(a.objects), "--size", str(a.size), "--states",
-                      "16", "--views", "48", "--workers", str(a.workers), "--seed", "12345"])
+  fails = build.main(
+    [
+      "--out",
+      out,
+      "--train",
+      str(a.objects),
+      "--size",
+      str(a.size),
+      "--states",
+      "16",
+      "--views",
+      "48",
+      "--workers",
+      str(a.workers),
+      "--seed",
+      "12345",
+    ]
+  )
   wall = time.perf_counter() - t0
   r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
   s1 = resource.getrusage(resource.RUSAGE_SELF)
-  cpu = (r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime
-         + s1.ru_utime + s1.ru_stime - s0.ru_utime - s0.ru_stime)
-  du = sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(os.path.join(out, "objects"))
-           for f in fs)
+  cpu = (
+    r1.ru_utime
+    + r1.ru_stime
+    - r0.ru_utime
+    - r0.ru_stime
+    + s1.ru_utime
+    + s1.ru_stime
+    - s0.ru_utime
+    - s0.ru_stime
+  )
+  du = sum(
+    os.path.getsize(os.path.join(d, f))
+    for d, _, fs in os.walk(os.path.join(out, "objects"))
+    for f in fs
+  )
   frames = a.objects * 16 * 48
-  print(f"build: {a.objects} objects x 16 states x 48 views at {a.size}^2 = {frames} frames, "
-        f"{a.workers} workers: {wall:.1f} s ({wall / 60:.1f} min, {frames / wall:.0f} frames/s), "
-        f"{du / 2**20:.0f} MiB on disk, {fails} failed; CPU {cpu:.0f} s "
-        f"({cpu / a.objects:.1f} CPU s/object; on {a.workers} otherwise idle cores about "
-        f"{cpu / a.workers / 60:.1f} min)")
+  print(
+    f"build: {a.objects} objects x 16 states x 48 views at {a.size}^2 = {frames} frames, "
+    f"{a.workers} workers: {wall:.1f} s ({wall / 60:.1f} min, {frames / wall:.0f} frames/s), "
+    f"{du / 2**20:.0f} MiB on disk, {fails} failed; CPU {cpu:.0f} s "
+    f"({cpu / a.objects:.1f} CPU s/object; on {a.workers} otherwise idle cores about "
+    f"{cpu / a.workers / 60:.1f} min)"
+  )
   if not a.out:
     shutil.rmtree(out)
 
 
 def bench_read(a):
   from artsplat_jax.data.pipeline import PipelineConfig, make_dataset
-  cfg = PipelineConfig(root=a.root, batch_size=a.batch, shard_index=0, shard_count=1,
-                       num_workers=a.workers)
+
+  cfg = PipelineConfig(
+    root=a.root, batch_size=a.batch, shard_index=0, shard_count=1, num_workers=a.workers
+  )
   it = iter(make_dataset(cfg))
   next(it)
   t0 = time.perf_counter()
   for _ in range(a.batches):
     next(it)
   wall = time.perf_counter() - t0
-  print(f"read: {a.batches} batches of {a.batch} examples (S=2, V=4) with {a.workers} workers: "
-        f"{a.batches * a.batch / wall:.1f} examples/s")
+  print(
+    f"read: {a.batches} batches of {a.batch} examples (S=2, V=4) with {a.workers} workers: "
+    f"{a.batches * a.batch / wall:.1f} examples/s"
+  )
 
 
 def main(argv=None):
@@ -135,7 +178,9 @@ def main(argv=None):
   r.add_argument("--size", type=int, default=128)
   r.add_argument("--workers", type=int, default=2)
   r.add_argument("--frames", type=int, default=96)
-  r.add_argument("--batch", type=int, default=1, help="views per render_views call (1: render_frame)")
+  r.add_argument(
+    "--batch", type=int, default=1, help="views per render_views call (1: render_frame)"
+  )
   r.add_argument("--reference", action="store_true", help="time render_frame_reference instead")
   b = sub.add_parser("build")
   b.add_argument("--objects", type=int, default=100)

@@ -40,22 +40,34 @@ import optax  # noqa: E402
 
 from artsplat_jax.model import ModelConfig, abstract_init, apply, init, trainable_mask  # noqa: E402
 
-GB = 1024 ** 3
+GB = 1024**3
 
 # VGGT's PyTorch code on a 2-core box (issue 16, 2026-12-16): ms, min of 5 (components, 224²)
 # and min of 3 (full forwards).
 TORCH_MS = {
-    ("frame block", 224): 378, ("DINO block", 224): 355, ("global block", 224): 501,
-    ("global attention core", 224): 133, ("one DPT head", 224): 3095,
-    ("camera head", 224): 484, ("forward", 224): 36000, ("forward", 448): 221500,
+  ("frame block", 224): 378,
+  ("DINO block", 224): 355,
+  ("global block", 224): 501,
+  ("global attention core", 224): 133,
+  ("one DPT head", 224): 3095,
+  ("camera head", 224): 484,
+  ("forward", 224): 36000,
+  ("forward", 448): 221500,
 }
 
 
 def vggt_config(**overrides) -> ModelConfig:
   """VGGT-1B as ModelConfig: ArtSplat's extras off, point head on, fp32, heads on all frames at
   once (VGGT's frames_chunk_size 8 covers the 8 benchmark frames)."""
-  base = dict(use_state_tokens=False, use_csa=False, use_joint_head=False,
-              use_gaussian_head=False, use_point_head=True, lora_rank=0, head_frames_chunk=0)
+  base = dict(
+    use_state_tokens=False,
+    use_csa=False,
+    use_joint_head=False,
+    use_gaussian_head=False,
+    use_point_head=True,
+    lora_rank=0,
+    head_frames_chunk=0,
+  )
   base.update(overrides)
   return ModelConfig.full(**base)
 
@@ -82,6 +94,7 @@ def _legacy_chunked_attention(q, k, v, q_chunk=2048):
   """The attention core before issue 16 (queries padded to a multiple of a fixed 2,048-row
   chunk, checkpointed lax.map over chunks of all heads), kept for the "before" row."""
   import math
+
   scale = 1.0 / math.sqrt(q.shape[-1])
 
   def core(qc):
@@ -103,9 +116,10 @@ def bench_components(size=224, frames=8, repeats=5, only=None) -> list:
   from flax import nnx
 
   from artsplat_jax.model.layers import dot_product_attention
+
   try:
     from artsplat_jax.model.attention import attention_reference
-  except ImportError:          # a checkout before issue 16: the reference was the only version
+  except ImportError:  # a checkout before issue 16: the reference was the only version
     attention_reference = dot_product_attention
   from artsplat_jax.model.heads.camera import CameraHead
   from artsplat_jax.model.heads.dpt import dpt_head_from_cfg
@@ -118,8 +132,15 @@ def bench_components(size=224, frames=8, repeats=5, only=None) -> list:
   rng = np.random.default_rng(0)
   pos = rope_positions(h, h, cfg.num_special_tokens)
   pos_g = np.tile(pos, (frames, 1))
-  blk = dict(rngs=rngs, mlp_ratio=cfg.mlp_ratio, norm_eps=1e-5, init_values=cfg.init_values,
-             qk_norm=cfg.qk_norm, rope_freq=cfg.rope_freq, q_chunk=cfg.attn_q_chunk)
+  blk = dict(
+    rngs=rngs,
+    mlp_ratio=cfg.mlp_ratio,
+    norm_eps=1e-5,
+    init_values=cfg.init_values,
+    qk_norm=cfg.qk_norm,
+    rope_freq=cfg.rope_freq,
+    q_chunk=cfg.attn_q_chunk,
+  )
 
   def module_fn(mod, call):
     gd, st = nnx.split(mod)
@@ -135,36 +156,57 @@ def bench_components(size=224, frames=8, repeats=5, only=None) -> list:
       return
     compile_s, best, _ = _min_time(f, args, repeats)
     ref = TORCH_MS.get((name, size))
-    rows.append(dict(component=name, jax_ms=round(best * 1e3, 1), torch_ms=ref,
-                     ratio=(round(best * 1e3 / ref, 2) if ref else None),
-                     compile_s=round(compile_s, 1), note=note))
+    rows.append(
+      dict(
+        component=name,
+        jax_ms=round(best * 1e3, 1),
+        torch_ms=ref,
+        ratio=(round(best * 1e3 / ref, 2) if ref else None),
+        compile_s=round(compile_s, 1),
+        note=note,
+      )
+    )
     print(rows[-1], flush=True)
 
   x = arr(frames, P, C)
   f, st = module_fn(Block(C, cfg.num_heads, **blk), lambda m, x: m(x, pos=pos))
   add("frame block", f, (st, x))
-  dino = Block(C, cfg.dino_num_heads, rngs=rngs, mlp_ratio=cfg.dino_mlp_ratio, norm_eps=1e-6,
-               init_values=1.0)
+  dino = Block(
+    C, cfg.dino_num_heads, rngs=rngs, mlp_ratio=cfg.dino_mlp_ratio, norm_eps=1e-6, init_values=1.0
+  )
   f, st = module_fn(dino, lambda m, x: m(x))
   add("DINO block", f, (st, arr(frames, 1 + cfg.dino_num_register_tokens + h * h, C)))
   f, st = module_fn(Block(C, cfg.num_heads, **blk), lambda m, x: m(x, pos=pos_g))
   add("global block", f, (st, x.reshape(1, frames * P, C)))
   hd = C // cfg.num_heads
   q, k, v = (arr(1, cfg.num_heads, frames * P, hd) for _ in range(3))
-  add("global attention core", jax.jit(lambda q, k, v: dot_product_attention(q, k, v)),
-      (q, k, v), "as selected (attn_q_chunk as configured)")
+  add(
+    "global attention core",
+    jax.jit(lambda q, k, v: dot_product_attention(q, k, v)),
+    (q, k, v),
+    "as selected (attn_q_chunk as configured)",
+  )
   add("global attention core, reference (unchunked)", jax.jit(attention_reference), (q, k, v))
-  add("global attention core, before (padded 2048 chunks)", jax.jit(_legacy_chunked_attention),
-      (q, k, v))
+  add(
+    "global attention core, before (padded 2048 chunks)",
+    jax.jit(_legacy_chunked_attention),
+    (q, k, v),
+  )
   tokens = {i: arr(frames, P, 2 * C) for i in cfg.intermediate_layer_idx}
   H = W = size
   ps = cfg.num_special_tokens
-  f, st = module_fn(dpt_head_from_cfg(cfg, 2, cfg.depth_head_features_2, rngs),
-                    lambda m, t: m(t, ps, H, W))
+  f, st = module_fn(
+    dpt_head_from_cfg(cfg, 2, cfg.depth_head_features_2, rngs), lambda m, t: m(t, ps, H, W)
+  )
   add("one DPT head", f, (st, tokens))
-  cam = CameraHead(dim_in=2 * C, trunk_depth=cfg.camera_trunk_depth,
-                   num_heads=cfg.camera_num_heads, mlp_ratio=cfg.mlp_ratio,
-                   init_values=cfg.init_values, rngs=rngs)
+  cam = CameraHead(
+    dim_in=2 * C,
+    trunk_depth=cfg.camera_trunk_depth,
+    num_heads=cfg.camera_num_heads,
+    mlp_ratio=cfg.mlp_ratio,
+    init_values=cfg.init_values,
+    rngs=rngs,
+  )
   f, st = module_fn(cam, lambda m, t: m(t, cfg.camera_iterations))
   add("camera head", f, (st, arr(frames, 2 * C)))
   return rows
@@ -175,28 +217,38 @@ def bench_attention(tokens=2088, batch=1, rows=(), grad=False, repeats=3) -> lis
   padded chunks, and the blockwise version with each query-row cap in `rows` (0 = the default
   budget). grad: time value + gradient w.r.t. q, k, v instead of the forward."""
   from artsplat_jax.model import attention as A
+
   rng = np.random.default_rng(0)
-  q, k, v = (jnp.asarray(rng.standard_normal((batch, 16, tokens, 64)).astype(np.float32))
-             for _ in range(3))
+  q, k, v = (
+    jnp.asarray(rng.standard_normal((batch, 16, tokens, 64)).astype(np.float32)) for _ in range(3)
+  )
   variants = [("before (padded 2048 chunks)", _legacy_chunked_attention)]
-  if batch * 16 * tokens * tokens * 4 <= 2 ** 31:     # the reference's whole logits: <= 2 GB
+  if batch * 16 * tokens * tokens * 4 <= 2**31:  # the reference's whole logits: <= 2 GB
     variants.insert(0, ("reference", A.attention_reference))
   for spec in rows:
     # "R" = row cap R (0: the default budgets); "R/G" also sets the groups budget to G MB.
     r, _, g = str(spec).partition("/")
     r = int(r)
-    bb = A.DEFAULT_BLOCK_BYTES if r == 0 else 2 ** 40
-    gby = int(float(g) * 2 ** 20) if g else A.GROUP_BLOCK_BYTES
+    bb = A.DEFAULT_BLOCK_BYTES if r == 0 else 2**40
+    gby = int(float(g) * 2**20) if g else A.GROUP_BLOCK_BYTES
     gb, bq = A.attention_blocks(batch * 16, tokens, tokens, bb, r, gby)
-    variants.append((f"blockwise {gb} group(s) x {bq} rows",
-                     lambda q, k, v, r=r, bb=bb, gby=gby: A.attention_blockwise(
-                         q, k, v, max_rows=r, block_bytes=bb, group_bytes=gby)))
+    variants.append(
+      (
+        f"blockwise {gb} group(s) x {bq} rows",
+        lambda q, k, v, r=r, bb=bb, gby=gby: A.attention_blockwise(
+          q, k, v, max_rows=r, block_bytes=bb, group_bytes=gby
+        ),
+      )
+    )
   # Compiled first, then timed round-robin (one call of each variant per round), so a burst of
   # load on the shared box hits every variant alike; min over rounds.
   compiled = []
   for _name, f in variants:
-    g = (jax.jit(jax.grad(lambda q, k, v, f=f: jnp.sum(f(q, k, v) ** 2), argnums=(0, 1, 2)))
-         if grad else jax.jit(f))
+    g = (
+      jax.jit(jax.grad(lambda q, k, v, f=f: jnp.sum(f(q, k, v) ** 2), argnums=(0, 1, 2)))
+      if grad
+      else jax.jit(f)
+    )
     c = g.lower(q, k, v).compile()
     jax.block_until_ready(c(q, k, v))
     compiled.append(c)
@@ -208,8 +260,16 @@ def bench_attention(tokens=2088, batch=1, rows=(), grad=False, repeats=3) -> lis
       times[i].append(time.perf_counter() - t0)
   out = []
   for (name, _), ts in zip(variants, times):
-    out.append(dict(variant=name, tokens=tokens, batch=batch, grad=grad,
-                    min_ms=round(min(ts) * 1e3, 1), all_ms=[round(t * 1e3) for t in ts]))
+    out.append(
+      dict(
+        variant=name,
+        tokens=tokens,
+        batch=batch,
+        grad=grad,
+        min_ms=round(min(ts) * 1e3, 1),
+        all_ms=[round(t * 1e3) for t in ts],
+      )
+    )
     print(out[-1], flush=True)
   return out
 
@@ -224,23 +284,37 @@ def bench_forward(size=224, frames=8, repeats=2) -> dict:
   # S=2 states × V views (the API needs S >= 2; without state tokens S only reshapes frames).
   x = jax.random.uniform(jax.random.key(0), (2, frames // 2, size, size, 3))
   # Every head's outputs are returned, so none is dead code.
-  f = jax.jit(lambda p, im: (lambda o: (o.pose_enc_list, o.depth, o.depth_conf, o.world_points,
-                                         o.world_points_conf))(apply(graphdef, p, im)))
+  f = jax.jit(
+    lambda p, im: (
+      lambda o: (o.pose_enc_list, o.depth, o.depth_conf, o.world_points, o.world_points_conf)
+    )(apply(graphdef, p, im))
+  )
   compile_s, best, times = _min_time(f, (params, x), repeats, warmup=False)
   ref = TORCH_MS.get(("forward", size))
-  return dict(size=size, frames=frames, params=n, init_s=round(init_s, 1),
-              compile_s=round(compile_s, 1), min_s=round(best, 2),
-              all_s=[round(t, 2) for t in times],
-              torch_s=(ref / 1e3 if ref else None),
-              ratio=(round(best * 1e3 / ref, 3) if ref else None))
+  return dict(
+    size=size,
+    frames=frames,
+    params=n,
+    init_s=round(init_s, 1),
+    compile_s=round(compile_s, 1),
+    min_s=round(best, 2),
+    all_s=[round(t, 2) for t in times],
+    torch_s=(ref / 1e3 if ref else None),
+    ratio=(round(best * 1e3 / ref, 3) if ref else None),
+  )
 
 
 def _mem(compiled) -> dict:
   m = compiled.memory_analysis()
   arg, out = m.argument_size_in_bytes, m.output_size_in_bytes
   tmp, alias = m.temp_size_in_bytes, m.alias_size_in_bytes
-  return dict(arguments_gb=arg / GB, outputs_gb=out / GB, temp_gb=tmp / GB, alias_gb=alias / GB,
-              peak_gb=(arg + out + tmp - alias) / GB)
+  return dict(
+    arguments_gb=arg / GB,
+    outputs_gb=out / GB,
+    temp_gb=tmp / GB,
+    alias_gb=alias / GB,
+    peak_gb=(arg + out + tmp - alias) / GB,
+  )
 
 
 def bench_tiny(repeats: int = 10) -> dict:
@@ -257,8 +331,12 @@ def bench_tiny(repeats: int = 10) -> dict:
     jax.block_until_ready(f(params, x))
     times.append(time.perf_counter() - t0)
   n = sum(int(np.prod(v.shape)) for v in jax.tree.leaves(params))
-  return dict(params=n, compile_plus_first_s=compile_s, median_s=float(np.median(times)),
-              min_s=float(np.min(times)))
+  return dict(
+    params=n,
+    compile_plus_first_s=compile_s,
+    median_s=float(np.median(times)),
+    min_s=float(np.min(times)),
+  )
 
 
 def _sds(tree, dtype=None):
@@ -301,8 +379,13 @@ def bench_full_train(S=2, V=4, size=448) -> dict:
   def loss_fn(train, frozen, images):
     p = apply(graphdef, merge(train, frozen), images)
     # Touch every head so every trainable group receives gradient.
-    return (jnp.mean(p.depth) + jnp.mean(p.pose_enc ** 2) + jnp.mean(p.joint_map ** 2)
-            + jnp.mean(p.gaussians_raw ** 2) + jnp.mean(p.merge_conf))
+    return (
+      jnp.mean(p.depth)
+      + jnp.mean(p.pose_enc**2)
+      + jnp.mean(p.joint_map**2)
+      + jnp.mean(p.gaussians_raw**2)
+      + jnp.mean(p.merge_conf)
+    )
 
   def step(train, opt_state, frozen, images):
     loss, g = jax.value_and_grad(loss_fn)(train, frozen, images)
@@ -324,30 +407,41 @@ def bench_full_train(S=2, V=4, size=448) -> dict:
 
 def main(argv=None):
   ap = argparse.ArgumentParser()
-  ap.add_argument("what", choices=["tiny", "components", "forward", "attention", "full-infer",
-                                   "full-train", "all"])
+  ap.add_argument(
+    "what",
+    choices=["tiny", "components", "forward", "attention", "full-infer", "full-train", "all"],
+  )
   ap.add_argument("--size", type=int, default=224, help="components / forward: image side")
-  ap.add_argument("--repeats", type=int, default=0,
-                  help="components / forward: timed calls after the first (min reported); "
-                       "default 5 / 2")
+  ap.add_argument(
+    "--repeats",
+    type=int,
+    default=0,
+    help="components / forward: timed calls after the first (min reported); default 5 / 2",
+  )
   ap.add_argument("--only", default="", help="components: comma-separated names to run")
   ap.add_argument("--tokens", type=int, default=2088, help="attention: token count")
   ap.add_argument("--batch", type=int, default=1, help="attention: batch (frames)")
-  ap.add_argument("--rows", default="0",
-                  help="attention: comma-separated row caps (0 = budget), each optionally "
-                       "/G: groups budget G MB")
+  ap.add_argument(
+    "--rows",
+    default="0",
+    help="attention: comma-separated row caps (0 = budget), each optionally /G: groups budget G MB",
+  )
   ap.add_argument("--grad", action="store_true", help="attention: time value and gradient")
   args = ap.parse_args(argv)
-  print(f"backend={jax.default_backend()} devices={jax.devices()} cpus={os.cpu_count()} "
-        f"python={platform.python_version()} jax={jax.__version__} "
-        f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}")
+  print(
+    f"backend={jax.default_backend()} devices={jax.devices()} cpus={os.cpu_count()} "
+    f"python={platform.python_version()} jax={jax.__version__} "
+    f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}"
+  )
   if args.what == "components":
-    bench_components(args.size, repeats=args.repeats or 5,
-                     only=[o for o in args.only.split(",") if o] or None)
+    bench_components(
+      args.size, repeats=args.repeats or 5, only=[o for o in args.only.split(",") if o] or None
+    )
     return
   if args.what == "attention":
-    bench_attention(args.tokens, args.batch, args.rows.split(","), args.grad,
-                    repeats=args.repeats or 3)
+    bench_attention(
+      args.tokens, args.batch, args.rows.split(","), args.grad, repeats=args.repeats or 3
+    )
     return
   if args.what == "forward":
     print("forward", bench_forward(args.size, repeats=args.repeats or 2), flush=True)

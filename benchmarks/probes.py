@@ -13,10 +13,16 @@ import argparse
 import json
 from pathlib import Path
 
-COLUMNS = (("rot_err_deg", "rot°", "{:.1f}"), ("rot_err_identity_deg", "id°", "{:.1f}"),
-           ("centre_err", "centre", "{:.2f}"), ("axis_err_deg", "axis°", "{:.1f}"),
-           ("type_acc", "type", "{:.2f}"), ("theta_err_deg", "θ°", "{:.1f}"),
-           ("depth_absrel", "AbsRel", "{:.3f}"), ("pose", "pose", "{:.3f}"))
+COLUMNS = (
+  ("rot_err_deg", "rot°", "{:.1f}"),
+  ("rot_err_identity_deg", "id°", "{:.1f}"),
+  ("centre_err", "centre", "{:.2f}"),
+  ("axis_err_deg", "axis°", "{:.1f}"),
+  ("type_acc", "type", "{:.2f}"),
+  ("theta_err_deg", "θ°", "{:.1f}"),
+  ("depth_absrel", "AbsRel", "{:.3f}"),
+  ("pose", "pose", "{:.3f}"),
+)
 
 
 def read_run(workdir):
@@ -28,7 +34,7 @@ def read_run(workdir):
   for line in path.read_text().splitlines():
     try:
       r = json.loads(line)
-    except json.JSONDecodeError:       # a line cut by a stop: skip it
+    except json.JSONDecodeError:  # a line cut by a stop: skip it
       continue
     if r.get("kind") == "train":
       train[r["step"]] = r
@@ -64,8 +70,11 @@ def main(argv=None):
       if args.every and r["step"] % args.every:
         continue
       cells = [c[2].format(r[c[0]]) if c[0] in r else "–" for c in COLUMNS]
-      print(f"| {Path(run).name} | {r['step']} | {r['elapsed_s'] / 60:.0f} | " + " | ".join(cells)
-            + " |")
+      print(
+        f"| {Path(run).name} | {r['step']} | {r['elapsed_s'] / 60:.0f} | "
+        + " | ".join(cells)
+        + " |"
+      )
 
 
 if __name__ == "__main__":

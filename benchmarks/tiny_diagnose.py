@@ -57,21 +57,30 @@ def diagnose_object(model, ex):
 
   g = preds.gaussians
   # predicted depth (> 0 everywhere: exp activation) placed by the GT cameras
-  means = dict(model=np.asarray(g.means), gt_cam=world_points(pd, gE, ex["intrinsics"]),
-               gt_geo=ex["points"])
-  out = dict(name=ex["object_name"], rot_err_deg=float(np.mean(rot)),
-             rot_err_identity_deg=float(np.mean(rot0)),
-             centre_err=float(np.mean(cen)), depth_absrel=absrel, depth_absrel_scaled=absrel_s,
-             depth_scale=float(ratio))
+  means = dict(
+    model=np.asarray(g.means), gt_cam=world_points(pd, gE, ex["intrinsics"]), gt_geo=ex["points"]
+  )
+  out = dict(
+    name=ex["object_name"],
+    rot_err_deg=float(np.mean(rot)),
+    rot_err_identity_deg=float(np.mean(rot0)),
+    centre_err=float(np.mean(cen)),
+    depth_absrel=absrel,
+    depth_absrel_scaled=absrel_s,
+    depth_scale=float(ratio),
+  )
   tgt = ex["target_images"].reshape((-1, H, W, 3))
   out["psnr_white"] = float(np.mean(psnr(np.ones_like(tgt), tgt)))
   for key, m in means.items():
     vals = []
     for s in range(S):
-      gs = dict(means=m[s].reshape(-1, 3), quats=np.asarray(g.quats[s]).reshape(-1, 4),
-                scales=np.asarray(g.scales[s]).reshape(-1, 3),
-                opacities=np.asarray(g.opacities[s]).reshape(-1),
-                sh=np.asarray(g.sh[s]).reshape(V * H * W, -1, 3))
+      gs = dict(
+        means=m[s].reshape(-1, 3),
+        quats=np.asarray(g.quats[s]).reshape(-1, 4),
+        scales=np.asarray(g.scales[s]).reshape(-1, 3),
+        opacities=np.asarray(g.opacities[s]).reshape(-1),
+        sh=np.asarray(g.sh[s]).reshape(V * H * W, -1, 3),
+      )
       if key == "gt_geo":  # GT points exist on the foreground only
         keep = ex["mask"][s].reshape(-1)
         gs = {k: v[keep] for k, v in gs.items()}
@@ -91,6 +100,7 @@ def main(argv=None):
   args = p.parse_args(argv)
   from artsplat_jax.data import pipeline, store
   from artsplat_jax.infer import predict as P
+
   model = P.load_model(args.checkpoint)
   n = min(args.limit, len(store.read_manifest(args.data)["splits"][args.split]))
   rows = []
@@ -99,15 +109,28 @@ def main(argv=None):
     t0 = time.perf_counter()
     r = diagnose_object(model, ex)
     rows.append(r)
-    print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()})
-          + f"  ({time.perf_counter() - t0:.1f} s)", flush=True)
+    print(
+      json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()})
+      + f"  ({time.perf_counter() - t0:.1f} s)",
+      flush=True,
+    )
   keys = [k for k in rows[0] if k != "name"]
   mean = {k: float(np.mean([r[k] for r in rows])) for k in keys}
   print("mean over", n, "objects:", json.dumps({k: round(v, 3) for k, v in mean.items()}))
   Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-  Path(args.out).write_text(json.dumps(dict(
-      data=args.data, split=args.split, checkpoint=args.checkpoint or "bundled", objects=rows,
-      mean=mean, date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())), indent=1))
+  Path(args.out).write_text(
+    json.dumps(
+      dict(
+        data=args.data,
+        split=args.split,
+        checkpoint=args.checkpoint or "bundled",
+        objects=rows,
+        mean=mean,
+        date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+      ),
+      indent=1,
+    )
+  )
 
 
 if __name__ == "__main__":

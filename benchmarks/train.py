@@ -27,9 +27,10 @@ sys.path.insert(0, str(ROOT))
 
 def tiny_config(stage, probe=None):
   from configs import tiny_probe, tiny_stage1, tiny_stage2
+
   if probe is not None:
     c = tiny_probe.get_config(probe)
-    c.data.kind = "synthetic"       # the step alone, at the probe's size (data.height)
+    c.data.kind = "synthetic"  # the step alone, at the probe's size (data.height)
     c.data.view_curriculum = c.data.max_joints = None
     c.data.downsample = 1
   else:
@@ -44,12 +45,15 @@ def bench_step(args):
   from artsplat_jax.train import data as data_lib
   from artsplat_jax.train import loop
   from artsplat_jax.train import sharding as sh
+
   c = tiny_config(args.stage, args.probe)
   mesh = sh.make_mesh(1, 1, devices=jax.devices()[:1])
   setup = loop.build(c, mesh, lpips_params=loop.load_lpips(c))
   it = data_lib.make_iterator(c.data, "train", process_index=0, process_count=1)
-  batches = [jax.tree.map(lambda x: jax.device_put(x, setup.batch_sharding), next(it))
-             for _ in range(args.steps + 1)]
+  batches = [
+    jax.tree.map(lambda x: jax.device_put(x, setup.batch_sharding), next(it))
+    for _ in range(args.steps + 1)
+  ]
   t0 = time.perf_counter()
   compiled, info = loop.compile_step(setup, batches[0])
   compile_s = time.perf_counter() - t0
@@ -60,11 +64,19 @@ def bench_step(args):
     state, m = compiled(state, b, setup.lpips_params)
     jax.block_until_ready(m)
     times.append(time.perf_counter() - t0)
-  res = dict(bench="tiny_step", stage=args.stage, probe=args.probe,
-             size=int(c.data.height), batch=int(c.data.batch_size), compile_s=round(compile_s, 1),
-             step_s_median=round(statistics.median(times[1:]), 3),
-             step_s_all=[round(t, 3) for t in times], loss=float(m["total"]),
-             flops=info.get("flops"), peak_bytes=info.get("peak_memory_in_bytes"))
+  res = dict(
+    bench="tiny_step",
+    stage=args.stage,
+    probe=args.probe,
+    size=int(c.data.height),
+    batch=int(c.data.batch_size),
+    compile_s=round(compile_s, 1),
+    step_s_median=round(statistics.median(times[1:]), 3),
+    step_s_all=[round(t, 3) for t in times],
+    loss=float(m["total"]),
+    flops=info.get("flops"),
+    peak_bytes=info.get("peak_memory_in_bytes"),
+  )
   print(json.dumps(res))
 
 
@@ -75,6 +87,7 @@ def bench_memory(args):
   from artsplat_jax.train import sharding as sh
   from artsplat_jax.train.synthetic import SyntheticSource
   from configs import full_stage1, full_stage2
+
   c = (full_stage1 if args.stage == 1 else full_stage2).get_config()
   c.data.batch_size = args.batch
   c.train.init_from = ""
@@ -82,23 +95,35 @@ def bench_memory(args):
   lp = None
   if loop.uses_lpips(c):
     from artsplat_jax.losses import lpips as L
-    lp = {k: jax.ShapeDtypeStruct(s, jax.numpy.float32, sharding=sh.replicated(mesh))
-          for k, s in L.expected_shapes().items()}
+
+    lp = {
+      k: jax.ShapeDtypeStruct(s, jax.numpy.float32, sharding=sh.replicated(mesh))
+      for k, s in L.expected_shapes().items()
+    }
   t0 = time.perf_counter()
   setup = loop.build(c, mesh, lpips_params=lp, abstract_only=True)
-  ex = SyntheticSource(1, c.data.states, c.data.views, c.data.height, c.data.width,
-                       c.data.max_parts)[0]
-  batch = {k: jax.ShapeDtypeStruct((args.batch,) + v.shape, v.dtype,
-                                   sharding=setup.batch_sharding) for k, v in ex.items()}
+  ex = SyntheticSource(
+    1, c.data.states, c.data.views, c.data.height, c.data.width, c.data.max_parts
+  )[0]
+  batch = {
+    k: jax.ShapeDtypeStruct((args.batch,) + v.shape, v.dtype, sharding=setup.batch_sharding)
+    for k, v in ex.items()
+  }
   _, info = loop.compile_step(setup, batch)
   counts = __import__("artsplat_jax.model", fromlist=["x"]).count_by_group(
-      setup.state.params, setup.model_cfg)
-  res = dict(bench="full_memory", stage=args.stage, mesh=dict(mesh.shape), batch=args.batch,
-             devices=len(jax.devices()), compile_s=round(time.perf_counter() - t0, 1),
-             params=sum(counts.values()),
-             trainable=sum(v for g, v in counts.items()
-                           if g in setup.model_cfg.trainable_groups),
-             **{k: v for k, v in info.items()})
+    setup.state.params, setup.model_cfg
+  )
+  res = dict(
+    bench="full_memory",
+    stage=args.stage,
+    mesh=dict(mesh.shape),
+    batch=args.batch,
+    devices=len(jax.devices()),
+    compile_s=round(time.perf_counter() - t0, 1),
+    params=sum(counts.values()),
+    trainable=sum(v for g, v in counts.items() if g in setup.model_cfg.trainable_groups),
+    **{k: v for k, v in info.items()},
+  )
   print(json.dumps(res))
 
 
@@ -108,8 +133,9 @@ def main():
   s = sub.add_parser("step")
   s.add_argument("--stage", type=int, default=1, choices=(1, 2))
   s.add_argument("--steps", type=int, default=5)
-  s.add_argument("--probe", default=None, help="a configs/tiny_probe.py argument instead of "
-                 "tiny stage --stage")
+  s.add_argument(
+    "--probe", default=None, help="a configs/tiny_probe.py argument instead of tiny stage --stage"
+  )
   m = sub.add_parser("memory")
   m.add_argument("--stage", type=int, default=1, choices=(1, 2))
   m.add_argument("--data", type=int, default=1)

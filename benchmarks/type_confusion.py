@@ -13,7 +13,7 @@ import sys
 
 import numpy as np
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))   # configs/
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))  # configs/
 
 from artsplat_jax.infer.predict import load_model, predict  # noqa: E402
 from artsplat_jax.train import data as data_lib  # noqa: E402

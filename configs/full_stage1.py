@@ -17,6 +17,6 @@ def get_config(arg=None):
   c.model.preset = "full"
   c.model.overrides.dtype = "bfloat16"
   c.model.overrides.remat = True
-  c.data.batch_size = 4      # one object per GPU on the paper's 4 GPUs
+  c.data.batch_size = 4  # one object per GPU on the paper's 4 GPUs
   c.train.save_every = 2000
   return c

@@ -44,7 +44,7 @@ def _curriculum(c):
 
 def _batch2(c):
   c.data.batch_size = 2
-  c.train.eval_batches = 5          # the same 10 validation examples as every other probe
+  c.train.eval_batches = 5  # the same 10 validation examples as every other probe
 
 
 def _lr1e3(c):
@@ -61,8 +61,9 @@ def _deep(c):
 
 def _dino(c):
   w = c.model.overrides.get("embed_dim", 128)
-  c.model.overrides.update(patch_embed="dino", dino_depth=2, dino_num_heads=w // 32,
-                           dino_pos_grid=8)
+  c.model.overrides.update(
+    patch_embed="dino", dino_depth=2, dino_num_heads=w // 32, dino_pos_grid=8
+  )
 
 
 def _half(c):
@@ -81,12 +82,33 @@ def _patch8(c):
     c.model.overrides["dino_pos_grid"] = 14
 
 
-MODIFICATIONS = dict(points=_points, pose_first=_pose_first, curriculum=_curriculum,
-                     batch2=_batch2, lr1e3=_lr1e3, wide=_wide, deep=_deep, dino=_dino,
-                     patch8=_patch8, half=_half, patch7=_patch7)
+MODIFICATIONS = dict(
+  points=_points,
+  pose_first=_pose_first,
+  curriculum=_curriculum,
+  batch2=_batch2,
+  lr1e3=_lr1e3,
+  wide=_wide,
+  deep=_deep,
+  dino=_dino,
+  patch8=_patch8,
+  half=_half,
+  patch7=_patch7,
+)
 # order of application: dims before the modules that read them
-_ORDER = ("half", "wide", "deep", "dino", "patch8", "patch7", "points", "pose_first", "batch2", "lr1e3",
-          "curriculum")
+_ORDER = (
+  "half",
+  "wide",
+  "deep",
+  "dino",
+  "patch8",
+  "patch7",
+  "points",
+  "pose_first",
+  "batch2",
+  "lr1e3",
+  "curriculum",
+)
 
 
 def get_config(arg=None):

@@ -23,9 +23,9 @@ def get_config(arg=None):
   c.model.preset = "tiny"
   c.data.height = c.data.width = 112
   c.data.batch_size = 1
-  c.data.root = "data/proc112"   # relative to the working directory
+  c.data.root = "data/proc112"  # relative to the working directory
   c.optim.warmup_steps = 100
-  c.optim.lr = 3e-4          # from scratch at tiny width: the paper's 1e-4 is for LoRA fine-tuning
+  c.optim.lr = 3e-4  # from scratch at tiny width: the paper's 1e-4 is for LoRA fine-tuning
   c.optim.end_lr = 3e-5
   c.train.log_every = 5
   c.train.save_every = 100

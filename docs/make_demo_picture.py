@@ -18,8 +18,11 @@ def main(src: str, dst: str) -> None:
   src = Path(src)
   rows = []
   for s in (0, 1):
-    rows.append(np.concatenate([iio.imread(src / "axes" / f"axes_s{s}_v{v}.png")[..., :3]
-                                for v in range(4)], 1))
+    rows.append(
+      np.concatenate(
+        [iio.imread(src / "axes" / f"axes_s{s}_v{v}.png")[..., :3] for v in range(4)], 1
+      )
+    )
   orbit = iio.imread(src / "orbit.gif")[..., :3]
   idx = np.linspace(0, len(orbit), 4, endpoint=False).astype(int)
   rows.append(np.concatenate([orbit[i] for i in idx], 1))

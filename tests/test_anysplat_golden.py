@@ -18,7 +18,7 @@ from artsplat_jax.model.weights import convert_state_dict, read_state_dict
 from artsplat_jax.splat.projection import covariance_3d
 
 FIX = Path(__file__).parent / "fixtures" / "anysplat_tiny" / "anysplat_gs_tiny.npz"
-TOL = 1e-5          # head outputs and stages are O(0.1-1); the port agrees to < 1e-6 (fp32)
+TOL = 1e-5  # head outputs and stages are O(0.1-1); the port agrees to < 1e-6 (fp32)
 HEAD = "gaussian_param_head/"
 
 
@@ -37,8 +37,8 @@ def _head(sd, cfg):
 def _run_head(head, z):
   """Our head on the fixture's inputs -> (raw [S, H, W, 84], stages), channels last."""
   assert list(z["intermediate_layer_idx"]) == [0, 1, 2, 3]
-  tokens = {i: jnp.asarray(z[f"agg/{i}"][0]) for i in range(4)}          # [S, P, 128]
-  images = jnp.asarray(np.transpose(z["images"][0], (0, 2, 3, 1)))        # [S, H, W, 3]
+  tokens = {i: jnp.asarray(z[f"agg/{i}"][0]) for i in range(4)}  # [S, P, 128]
+  images = jnp.asarray(np.transpose(z["images"][0], (0, 2, 3, 1)))  # [S, H, W, 3]
   return head(tokens, images, int(z["patch_start_idx"]), return_stages=True)
 
 
@@ -57,8 +57,9 @@ def test_converter_loads_every_head_tensor(golden):
   # Every parameter of our Gaussian head got a source; what is missing lies outside it.
   assert not [p for p in rep.missing + rep.missing_new if p.startswith(HEAD)]
   # The same 64 names as the full-size AnySplat checkpoint's head (manifest).
-  manifest = json.loads((FIX.parent.parent / "model" / "anysplat_param_manifest.json")
-                        .read_text())["state_dict"]
+  manifest = json.loads((FIX.parent.parent / "model" / "anysplat_param_manifest.json").read_text())[
+    "state_dict"
+  ]
   full = {k for k in manifest if k.startswith("encoder.gaussian_param_head.")}
   assert set(sd) == full
 
@@ -68,11 +69,17 @@ def test_head_reproduces_raw_output_and_every_stage(golden):
   head, _ = _head(read_state_dict(FIX), ModelConfig.anysplat_tiny_fixture())
   raw, stages = _run_head(head, z)
   for j in range(4):
-    np.testing.assert_allclose(_chw(stages[f"reassemble/{j}"]), z[f"stage/reassemble/{j}"],
-                               atol=TOL, rtol=0, err_msg=f"reassemble/{j}")
+    np.testing.assert_allclose(
+      _chw(stages[f"reassemble/{j}"]),
+      z[f"stage/reassemble/{j}"],
+      atol=TOL,
+      rtol=0,
+      err_msg=f"reassemble/{j}",
+    )
   for name in ("fused", "merger", "pre_conv2"):
-    np.testing.assert_allclose(_chw(stages[name]), z[f"stage/{name}"], atol=TOL, rtol=0,
-                               err_msg=name)
+    np.testing.assert_allclose(
+      _chw(stages[name]), z[f"stage/{name}"], atol=TOL, rtol=0, err_msg=name
+    )
   np.testing.assert_allclose(_chw(raw), z["out/raw"][0], atol=TOL, rtol=0)
   out = head.outputs(raw)
   np.testing.assert_allclose(np.asarray(out.merge_conf), z["out/merge_conf"][0], atol=TOL, rtol=0)
@@ -83,17 +90,18 @@ def _compare_activated(g, ref_prefix, z, rows):
   """Our activated Gaussians (dict of flat [M, ...] arrays) against AnySplat's `act/*` /
   `probe/*` (AnySplat: rotations xyzw, harmonics [M, 3, 25]); scales and covariances are
   ~1e-3 / ~1e-6, so relatively."""
-  ref = {k: z[f"{ref_prefix}/{k}"] for k in
-         ("opacities", "scales", "rotations", "harmonics", "covariances")}
-  if ref_prefix == "act":                                   # act/* carry a leading batch of 1
+  ref = {
+    k: z[f"{ref_prefix}/{k}"]
+    for k in ("opacities", "scales", "rotations", "harmonics", "covariances")
+  }
+  if ref_prefix == "act":  # act/* carry a leading batch of 1
     ref = {k: v[0] for k, v in ref.items()}
   sel = lambda a: np.asarray(a)[rows]
   np.testing.assert_allclose(sel(g["opacities"]), ref["opacities"], atol=1e-6, rtol=0)
   np.testing.assert_allclose(sel(g["scales"]), ref["scales"], rtol=1e-5, atol=0)
-  quats = sel(g["quats"])                                   # wxyz
+  quats = sel(g["quats"])  # wxyz
   np.testing.assert_allclose(quats[:, [1, 2, 3, 0]], ref["rotations"], atol=1e-6, rtol=0)
-  np.testing.assert_allclose(np.swapaxes(sel(g["sh"]), -1, -2), ref["harmonics"], atol=1e-6,
-                             rtol=0)
+  np.testing.assert_allclose(np.swapaxes(sel(g["sh"]), -1, -2), ref["harmonics"], atol=1e-6, rtol=0)
   cov = np.asarray(covariance_3d(jnp.asarray(quats), jnp.asarray(sel(g["scales"]))))
   err = np.linalg.norm(cov - ref["covariances"], axis=(-2, -1))
   assert float(np.max(err / np.linalg.norm(ref["covariances"], axis=(-2, -1)))) < 1e-5
@@ -103,7 +111,7 @@ def test_activation_reproduces_anysplat_adapter(golden):
   """act/*: the adapter on out/raw (every 5th pixel stored, `act/pixel_index`)."""
   z = golden
   head, _ = _head(read_state_dict(FIX), ModelConfig.anysplat_tiny_fixture())
-  raw = jnp.asarray(np.transpose(z["out/raw"][0], (0, 2, 3, 1)))            # [S, H, W, 84]
+  raw = jnp.asarray(np.transpose(z["out/raw"][0], (0, 2, 3, 1)))  # [S, H, W, 84]
   out = head.outputs(raw)
   flat = {k: np.asarray(v).reshape((-1,) + v.shape[3:]) for k, v in out.gaussians.items()}
   rows = z["act/pixel_index"]

@@ -24,12 +24,23 @@ def _square_scene():
   n = np.tile(np.array([0, 0, -1.0], np.float32), (2, 1))
   one = np.ones(2, np.float32)
   return render.RenderScene(
-      tris=tris, face_part=np.zeros(2, np.int32), normals=n,
-      face_color=np.tile(_COLOR, (2, 1)), face_tex=np.full(2, -1, np.int32),
-      face_uv=np.zeros((2, 3, 2), np.float32), face_uvb=np.zeros((2, 3, 2), np.float32),
-      lam_front=one, lam_back=one, tex_pool=np.ones((1, 3), np.float32),
-      tex_offset=np.zeros(0, np.int64), tex_h=np.zeros(0, np.int64),
-      tex_w=np.zeros(0, np.int64), s=np.zeros(0), center=np.zeros(3), scale=1.0)
+    tris=tris,
+    face_part=np.zeros(2, np.int32),
+    normals=n,
+    face_color=np.tile(_COLOR, (2, 1)),
+    face_tex=np.full(2, -1, np.int32),
+    face_uv=np.zeros((2, 3, 2), np.float32),
+    face_uvb=np.zeros((2, 3, 2), np.float32),
+    lam_front=one,
+    lam_back=one,
+    tex_pool=np.ones((1, 3), np.float32),
+    tex_offset=np.zeros(0, np.int64),
+    tex_h=np.zeros(0, np.int64),
+    tex_w=np.zeros(0, np.int64),
+    s=np.zeros(0),
+    center=np.zeros(3),
+    scale=1.0,
+  )
 
 
 def _square_camera():
@@ -87,7 +98,7 @@ def test_k1_is_render_frame_and_odd_k_keeps_centre_ray_depth_and_labels(tmp_path
     np.testing.assert_array_equal(one["coverage"], (ref["part"] >= 0).astype(np.float32))
     for k in (2, 3, 5):
       aa = antialias.render_frame_aa(scene, None, e, K, 28, 28, k)
-      np.testing.assert_array_equal(aa["depth"], ref["depth"])   # bit-identical
+      np.testing.assert_array_equal(aa["depth"], ref["depth"])  # bit-identical
       np.testing.assert_array_equal(aa["part"], ref["part"])
       # supersampling changes colours only near edges (silhouettes, texture, creases)
       assert not np.array_equal(aa["rgb"], ref["rgb"])
@@ -108,12 +119,39 @@ def test_bad_factor(tmp_path):
 
 
 def test_builder_supersample_keeps_objects_cameras_depth_and_labels(tmp_path):
-  common = ["--size", "28", "--states", "2", "--views", "2", "--workers", "1", "--seed", "3",
-            "--no-progress"]
+  common = [
+    "--size",
+    "28",
+    "--states",
+    "2",
+    "--views",
+    "2",
+    "--workers",
+    "1",
+    "--seed",
+    "3",
+    "--no-progress",
+  ]
   assert build.main(["--out", str(tmp_path / "plain"), "--train", "2", "--test", "2"] + common) == 0
   # only the test split, supersampled: the same objects as the test split of the full list
-  assert build.main(["--out", str(tmp_path / "aa"), "--train", "2", "--test", "2",
-                     "--splits", "test", "--supersample", "3"] + common) == 0
+  assert (
+    build.main(
+      [
+        "--out",
+        str(tmp_path / "aa"),
+        "--train",
+        "2",
+        "--test",
+        "2",
+        "--splits",
+        "test",
+        "--supersample",
+        "3",
+      ]
+      + common
+    )
+    == 0
+  )
   mp, ma = store.read_manifest(tmp_path / "plain"), store.read_manifest(tmp_path / "aa")
   assert ma["splits"]["test"] == mp["splits"]["test"] and len(ma["splits"]["test"]) == 2
   assert ma["splits"]["train"] == [] and ma["config"]["supersample"] == 3

@@ -72,7 +72,9 @@ def _copy(tmp_path):
 def test_missing_mesh_names_object_and_file(tmp_path):
   d = _copy(tmp_path)
   (d / "textured_objs" / "original-3.obj").unlink()
-  with pytest.raises(AssetError, match=r"object obj: missing mesh file 'textured_objs/original-3.obj'"):
+  with pytest.raises(
+    AssetError, match=r"object obj: missing mesh file 'textured_objs/original-3.obj'"
+  ):
     load_object(d)
 
 
@@ -117,8 +119,9 @@ def test_fixed_child_of_moving_link_joins_its_part(tmp_path):
   obj = load_object(d)
   assert "link_9" in obj.part_links[1]
   a, b = obj.meshes_at([0.0]), obj.meshes_at([1.0])
-  np.testing.assert_allclose(b[1].vertices - a[1].vertices,
-                             np.broadcast_to([0, 0, 0.1], a[1].vertices.shape), atol=1e-12)
+  np.testing.assert_allclose(
+    b[1].vertices - a[1].vertices, np.broadcast_to([0, 0, 0.1], a[1].vertices.shape), atol=1e-12
+  )
 
 
 def test_bad_joint_values():

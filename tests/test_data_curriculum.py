@@ -12,8 +12,30 @@ from artsplat_jax.data.pipeline import PipelineConfig, curriculum_views, view_sp
 @pytest.fixture(scope="module")
 def root(tmp_path_factory):
   r = tmp_path_factory.mktemp("cur") / "ds"
-  assert build.main(["--out", str(r), "--train", "6", "--val", "1", "--test", "0", "--size", "28",
-                     "--states", "3", "--views", "48", "--workers", "1", "--no-progress"]) == 0
+  assert (
+    build.main(
+      [
+        "--out",
+        str(r),
+        "--train",
+        "6",
+        "--val",
+        "1",
+        "--test",
+        "0",
+        "--size",
+        "28",
+        "--states",
+        "3",
+        "--views",
+        "48",
+        "--workers",
+        "1",
+        "--no-progress",
+      ]
+    )
+    == 0
+  )
   return r
 
 
@@ -28,19 +50,19 @@ def test_spread_schedule():
   assert view_spread_deg(50, 20.0, 100) == 100.0
   assert view_spread_deg(100, 20.0, 100) == 180.0
   assert view_spread_deg(10_000, 20.0, 100) == 180.0
-  assert view_spread_deg(5, 20.0, 0) == 180.0          # no ramp: no constraint
+  assert view_spread_deg(5, 20.0, 0) == 180.0  # no ramp: no constraint
 
 
 def test_curriculum_views_stay_within_the_spread():
   rng = np.random.default_rng(0)
   e, a = cameras.layout_angles(rng, cameras.TRAIN_LAYERS)
-  ex = np.stack([cameras.look_at(e, a, 2.0)] * 3)       # [3 states, 48, 3, 4]
+  ex = np.stack([cameras.look_at(e, a, 2.0)] * 3)  # [3 states, 48, 3, 4]
   fwd = ex[0, :, 2, :3]
   for spread in (0.0, 25.0, 60.0):
     for seed in range(20):
       v = curriculum_views(ex, np.array([0, 2]), 4, spread, np.random.default_rng(seed))
       assert v.shape == (2, 4) and len(set(v[0])) == 4 and len(set(v[1])) == 4
-      ang = np.degrees(np.arccos(np.clip(fwd @ fwd[v[0, 0]], -1, 1)))   # from the first view
+      ang = np.degrees(np.arccos(np.clip(fwd @ fwd[v[0, 0]], -1, 1)))  # from the first view
       for i, need in ((0, 3), (1, 4)):
         chosen = ang[v[i, 1:]] if i == 0 else ang[v[i]]
         cand = np.delete(ang, v[0, 0]) if i == 0 else ang
@@ -48,9 +70,12 @@ def test_curriculum_views_stay_within_the_spread():
         bound = max(spread, np.sort(cand)[need - 1])
         assert chosen.max() <= bound + 1e-4, (spread, seed, i, chosen, bound)
   # the whole hemisphere: views far from the first occur
-  far = [_axis_angles(np.concatenate([ex[0, w[0]], ex[1, w[1]]])).max()
-         for w in (curriculum_views(ex, np.array([0, 1]), 4, 180.0, np.random.default_rng(s))
-                   for s in range(10))]
+  far = [
+    _axis_angles(np.concatenate([ex[0, w[0]], ex[1, w[1]]])).max()
+    for w in (
+      curriculum_views(ex, np.array([0, 1]), 4, 180.0, np.random.default_rng(s)) for s in range(10)
+    )
+  ]
   assert max(far) > 90.0
 
 
@@ -86,7 +111,7 @@ def test_pipeline_curriculum_narrow_then_wide_and_resumable(root):
 def test_max_joints_keeps_single_joint_objects(root):
   names = pipeline.store.read_manifest(root)["splits"]["train"]
   counts = [pipeline.num_joints(root, n) for n in names]
-  assert min(counts) <= 1 < max(counts), counts        # the fixture has both kinds
+  assert min(counts) <= 1 < max(counts), counts  # the fixture has both kinds
   it = iter(pipeline.make_dataset(_cfg(root, max_joints=1)))
   for _ in range(6):
     b = next(it)

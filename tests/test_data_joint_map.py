@@ -37,9 +37,19 @@ def _example(obj, rng, S=2, V=3, fov=45.0):
   axes = np.stack([j.axis for j in obj.joints])
   piv = np.stack([(j.pivot - center) * scale for j in obj.joints])
   vals = np.stack([obj.joint_values(s) for s in states]) * np.where(jt == 2, scale, 1.0)
-  ex = assemble_example((f["rgb"] * 255).astype(np.uint8), f["depth"], f["part"], np.stack(extri),
-                        np.broadcast_to(K, (S, V, 3, 3)), jt, axes, piv, vals, states,
-                        object_index=5)
+  ex = assemble_example(
+    (f["rgb"] * 255).astype(np.uint8),
+    f["depth"],
+    f["part"],
+    np.stack(extri),
+    np.broadcast_to(K, (S, V, 3, 3)),
+    jt,
+    axes,
+    piv,
+    vals,
+    states,
+    object_index=5,
+  )
   return ex, scenes, states, np.stack(extri)
 
 
@@ -50,28 +60,46 @@ def _articulate_pixels(points, jpx, delta, size=2 * H * W):
   """geometry.articulate of points [n, 3] by per-pixel joint-map rows jpx [n, 11] and delta [n]
   (padded to a fixed size so it compiles once)."""
   n = len(points)
+
   def pad(x):
     out = np.zeros((size,) + x.shape[1:], x.dtype)
     out[:n] = x
     return jnp.asarray(out)
-  moved, _ = _articulate(pad(points.astype(np.float32)), jnp.tile(jnp.array([1.0, 0, 0, 0]), (size, 1)),
-                         pad(np.argmax(jpx[:, :3], -1).astype(np.int32)), pad(jpx[:, 3:6]),
-                         pad(jpx[:, 6:9]), pad(delta.astype(np.float32)))
+
+  moved, _ = _articulate(
+    pad(points.astype(np.float32)),
+    jnp.tile(jnp.array([1.0, 0, 0, 0]), (size, 1)),
+    pad(np.argmax(jpx[:, :3], -1).astype(np.int32)),
+    pad(jpx[:, 3:6]),
+    pad(jpx[:, 6:9]),
+    pad(delta.astype(np.float32)),
+  )
   return np.asarray(moved, np.float64)[:n]
 
 
-CONTRACT = dict(images=((2, 3, H, W, 3), np.float32), depth=((2, 3, H, W), np.float32),
-                mask=((2, 3, H, W), np.bool_), part=((2, 3, H, W), np.int32),
-                points=((2, 3, H, W, 3), np.float32), extrinsics=((2, 3, 3, 4), np.float32),
-                intrinsics=((2, 3, 3, 3), np.float32), joint_map=((2, 3, H, W, 11), np.float32),
-                joint_type=((8,), np.int32), joint_axis=((8, 3), np.float32),
-                joint_pivot=((8, 3), np.float32), joint_value=((2, 8), np.float32),
-                part_valid=((8,), np.bool_), rbar=((), np.float32), state_s=((2, 7), np.float32),
-                object_index=((), np.int32))
+CONTRACT = dict(
+  images=((2, 3, H, W, 3), np.float32),
+  depth=((2, 3, H, W), np.float32),
+  mask=((2, 3, H, W), np.bool_),
+  part=((2, 3, H, W), np.int32),
+  points=((2, 3, H, W, 3), np.float32),
+  extrinsics=((2, 3, 3, 4), np.float32),
+  intrinsics=((2, 3, 3, 3), np.float32),
+  joint_map=((2, 3, H, W, 11), np.float32),
+  joint_type=((8,), np.int32),
+  joint_axis=((8, 3), np.float32),
+  joint_pivot=((8, 3), np.float32),
+  joint_value=((2, 8), np.float32),
+  part_valid=((8,), np.bool_),
+  rbar=((), np.float32),
+  state_s=((2, 7), np.float32),
+  object_index=((), np.int32),
+)
 
 
-@pytest.mark.parametrize("category,seed", [("cabinet", 0), ("faucet", 1), ("sliding_window", 3),
-                                           ("refrigerator", 2)])
+@pytest.mark.parametrize(
+  "category,seed", [("cabinet", 0), ("faucet", 1), ("sliding_window", 3), ("refrigerator", 2)]
+)
 def test_joint_map_invariants_values_and_articulation(category, seed, tmp_path):
   rng = np.random.default_rng(seed)
   obj = load_object(generate_object(category, seed, tmp_path / "o"))
@@ -83,7 +111,9 @@ def test_joint_map_invariants_values_and_articulation(category, seed, tmp_path):
   jmap, part = ex["joint_map"], ex["part"]
   # background all zero, static one-hot
   assert np.all(jmap[part < 0] == 0)
-  np.testing.assert_array_equal(jmap[part == 0][:, :3], np.broadcast_to([1, 0, 0], (np.sum(part == 0), 3)))
+  np.testing.assert_array_equal(
+    jmap[part == 0][:, :3], np.broadcast_to([1, 0, 0], (np.sum(part == 0), 3))
+  )
   assert np.all(jmap[part == 0][:, 3:] == 0)
   center, scale = render.normalization(obj)
   for k, j in enumerate(obj.joints, start=1):
@@ -119,8 +149,9 @@ def test_joint_map_invariants_values_and_articulation(category, seed, tmp_path):
     if sel.sum() < 3:
       continue
     jpx = jmap[0][sel]
-    delta = np.where(jpx[:, 1] > 0, ex["joint_value"][1, k] - jpx[:, 9],
-                     ex["joint_value"][1, k] - jpx[:, 10])
+    delta = np.where(
+      jpx[:, 1] > 0, ex["joint_value"][1, k] - jpx[:, 9], ex["joint_value"][1, k] - jpx[:, 10]
+    )
     moved = _articulate_pixels(ex["points"][0][sel], jpx, delta)
     # state-b mesh of part k in the canonical frame
     sc = scenes[1]

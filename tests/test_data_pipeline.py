@@ -11,8 +11,30 @@ from artsplat_jax.data.pipeline import PipelineConfig
 @pytest.fixture(scope="module")
 def root(tmp_path_factory):
   r = tmp_path_factory.mktemp("ds") / "ds"
-  assert build.main(["--out", str(r), "--train", "5", "--val", "1", "--test", "2", "--size", "28",
-                     "--states", "3", "--views", "5", "--workers", "1", "--no-progress"]) == 0
+  assert (
+    build.main(
+      [
+        "--out",
+        str(r),
+        "--train",
+        "5",
+        "--val",
+        "1",
+        "--test",
+        "2",
+        "--size",
+        "28",
+        "--states",
+        "3",
+        "--views",
+        "5",
+        "--workers",
+        "1",
+        "--no-progress",
+      ]
+    )
+    == 0
+  )
   return r
 
 
@@ -31,17 +53,32 @@ def _same(a, b):
 def test_batch_contract(root):
   b = next(iter(pipeline.make_dataset(_cfg(root))))
   B, S, V, H, W = 2, 2, 4, 28, 28
-  want = dict(images=(B, S, V, H, W, 3), depth=(B, S, V, H, W), mask=(B, S, V, H, W),
-              part=(B, S, V, H, W), points=(B, S, V, H, W, 3), extrinsics=(B, S, V, 3, 4),
-              intrinsics=(B, S, V, 3, 3), joint_map=(B, S, V, H, W, 11), joint_type=(B, 8),
-              joint_axis=(B, 8, 3), joint_pivot=(B, 8, 3), joint_value=(B, S, 8),
-              part_valid=(B, 8), rbar=(B,), state_s=(B, S, 7), object_index=(B,))
+  want = dict(
+    images=(B, S, V, H, W, 3),
+    depth=(B, S, V, H, W),
+    mask=(B, S, V, H, W),
+    part=(B, S, V, H, W),
+    points=(B, S, V, H, W, 3),
+    extrinsics=(B, S, V, 3, 4),
+    intrinsics=(B, S, V, 3, 3),
+    joint_map=(B, S, V, H, W, 11),
+    joint_type=(B, 8),
+    joint_axis=(B, 8, 3),
+    joint_pivot=(B, 8, 3),
+    joint_value=(B, S, 8),
+    part_valid=(B, 8),
+    rbar=(B,),
+    state_s=(B, S, 7),
+    object_index=(B,),
+  )
   assert set(b) == set(want)
   for k, shp in want.items():
     assert b[k].shape == shp, k
   assert b["images"].dtype == np.float32 and b["images"].max() <= 1.0
   assert b["mask"].dtype == np.bool_ and b["part"].dtype == np.int32
-  np.testing.assert_allclose(b["extrinsics"][:, 0, 0], np.broadcast_to(np.eye(3, 4), (B, 3, 4)), atol=1e-6)
+  np.testing.assert_allclose(
+    b["extrinsics"][:, 0, 0], np.broadcast_to(np.eye(3, 4), (B, 3, 4)), atol=1e-6
+  )
   # r̄ normalization: mean foreground distance from camera 0 is 1
   d = np.linalg.norm(b["points"], axis=-1)
   for i in range(B):
@@ -80,9 +117,15 @@ def test_eval_layout_and_gt_meshes(root):
   ex = pipeline.load_eval_example(root, 0)
   assert ex["images"].shape == (2, 4, 28, 28, 3)
   assert ex["target_images"].shape == (2, 12, 28, 28, 3)
-  assert ex["target_extrinsics"].shape == (2, 12, 3, 4) and ex["target_part"].shape == (2, 12, 28, 28)
+  assert ex["target_extrinsics"].shape == (2, 12, 3, 4) and ex["target_part"].shape == (
+    2,
+    12,
+    28,
+    28,
+  )
   # targets are in the same canonical frame: their depth unprojects onto the GT meshes
   from artsplat_jax.data.example import world_points
+
   meshes = pipeline.gt_part_meshes(ex, 1)
   allm = trimesh.util.concatenate([m for m in meshes if len(m.faces)])
   pts = world_points(ex["target_depth"][1], ex["target_extrinsics"][1], ex["target_intrinsics"][1])
@@ -94,14 +137,20 @@ def test_eval_layout_and_gt_meshes(root):
 
 
 def test_on_the_fly_procedural_source():
-  cfg = PipelineConfig(batch_size=1, shard_index=0, shard_count=1, image_size=28, num_views=2,
-                       categories=("laptop", "box_with_lid"), num_objects=10)
+  cfg = PipelineConfig(
+    batch_size=1,
+    shard_index=0,
+    shard_count=1,
+    image_size=28,
+    num_views=2,
+    categories=("laptop", "box_with_lid"),
+    num_objects=10,
+  )
   a = _take(iter(pipeline.make_procedural_dataset(cfg)), 2)
   b = _take(iter(pipeline.make_procedural_dataset(cfg)), 2)
   assert _same(a, b)
   assert a[0]["images"].shape == (1, 2, 2, 28, 28, 3) and a[0]["mask"].any()
   assert a[0]["joint_type"][0].tolist()[:2] == [0, 1]
-
 
 
 def test_procedural_map_is_thread_safe():
@@ -110,10 +159,12 @@ def test_procedural_map_is_thread_safe():
   # folder lost a texture file mid-write once in CI; this does not reproduce that race
   # reliably, it pins that concurrent calls, same index included, work.)
   from concurrent.futures import ThreadPoolExecutor
+
   tf = pipeline.RenderProceduralExample(("laptop", "box_with_lid"), 28, 1, 1, 8, seed=0)
   with ThreadPoolExecutor(4) as pool:
     outs = list(pool.map(lambda i: tf.random_map(i % 2, np.random.default_rng(i)), range(8)))
   assert all(o["mask"].any() for o in outs)
+
 
 @pytest.mark.slow
 def test_worker_processes_match_in_process(root):

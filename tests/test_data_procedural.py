@@ -22,8 +22,14 @@ def _articulate_padded(points, jtype, axis, pivot, delta):
   assert n <= len(pad)
   pad[:n] = points
   q = jnp.tile(jnp.array([1.0, 0, 0, 0]), (len(pad), 1))
-  moved, _ = _articulate(jnp.asarray(pad), q, jnp.int32(jtype), jnp.asarray(axis, jnp.float32),
-                         jnp.asarray(pivot, jnp.float32), jnp.float32(delta))
+  moved, _ = _articulate(
+    jnp.asarray(pad),
+    q,
+    jnp.int32(jtype),
+    jnp.asarray(axis, jnp.float32),
+    jnp.asarray(pivot, jnp.float32),
+    jnp.float32(delta),
+  )
   return np.asarray(moved, np.float64)[:n]
 
 

@@ -36,8 +36,13 @@ def test_depth_on_mesh_and_labels_match_hit_part(tmp_path):
     parts = []
     for k in range(obj.num_parts):
       m = scene.face_part == k
-      parts.append(trimesh.Trimesh(scene.tris[m].reshape(-1, 3).astype(np.float64),
-                                   np.arange(3 * m.sum()).reshape(-1, 3), process=False))
+      parts.append(
+        trimesh.Trimesh(
+          scene.tris[m].reshape(-1, 3).astype(np.float64),
+          np.arange(3 * m.sum()).reshape(-1, 3),
+          process=False,
+        )
+      )
     for ex in _camera(scene, rng):
       out = render.render_frame(scene, None, ex, K, H, W)
       assert out["rgb"].shape == (H, W, 3) and out["rgb"].dtype == np.float32
@@ -47,8 +52,15 @@ def test_depth_on_mesh_and_labels_match_hit_part(tmp_path):
       assert 0.05 < fg.mean() < 0.95, "object should fill a good part of the view"
       assert np.all(out["rgb"][~fg] == 1.0)
       pts = world_points(out["depth"], ex, K)[fg].astype(np.float64)
-      d = np.stack([trimesh.proximity.closest_point(pm, pts)[1] if len(pm.faces) else
-                    np.full(len(pts), np.inf) for pm in parts], 1)  # [n, parts]
+      d = np.stack(
+        [
+          trimesh.proximity.closest_point(pm, pts)[1]
+          if len(pm.faces)
+          else np.full(len(pts), np.inf)
+          for pm in parts
+        ],
+        1,
+      )  # [n, parts]
       dmin = d.min(1)
       assert dmin.max() < 1e-4 * render.EXTENT, (obj.name, dmin.max())
       lab = out["part"][fg]
@@ -92,7 +104,9 @@ def test_cameras_layouts():
   bins = set(zip((e[:40] // (72 / 5)).astype(int), ((a[:40] + 180) // 45).astype(int)))
   assert len(bins) == 40
   R = ex[:, :, :3]
-  np.testing.assert_allclose(R @ np.swapaxes(R, 1, 2), np.broadcast_to(np.eye(3), R.shape), atol=1e-6)
+  np.testing.assert_allclose(
+    R @ np.swapaxes(R, 1, 2), np.broadcast_to(np.eye(3), R.shape), atol=1e-6
+  )
   C = -np.einsum("nji,nj->ni", R, ex[:, :, 3])
   np.testing.assert_allclose(np.linalg.norm(C, axis=1), 2.5, rtol=1e-5)
   # looking at the centre (optical axis through the origin) and no roll (x axis horizontal)
@@ -107,23 +121,29 @@ def test_cameras_layouts():
 
 # --- the fast renderer (culled rays, batched views, table shading) against its reference twin ---
 
+
 def _assert_same(fast, ref, what):
   for k in ("rgb", "depth", "part"):
     assert fast[k].dtype == ref[k].dtype and fast[k].shape == ref[k].shape, (what, k)
     # bitwise: the fast path must not change a single value
     assert np.array_equal(fast[k].view(np.uint8), ref[k].view(np.uint8)), (
-        what, k, int((fast[k] != ref[k]).sum()))
+      what,
+      k,
+      int((fast[k] != ref[k]).sum()),
+    )
 
 
 def _build_cameras(obj, seed, n_states=2):
   """States and cameras as the dataset builder makes them (the object fills each view)."""
   from artsplat_jax.data import build
+
   plan = build.plan_object(obj, "train", seed, num_states=n_states)
   return plan
 
 
 def _random_procedural(tmp_path, seed):
   from artsplat_jax.data.procedural import CATEGORIES
+
   rng = np.random.default_rng(seed)
   cat = CATEGORIES[rng.integers(len(CATEGORIES))]
   return load_object(generate_object(cat, int(rng.integers(1 << 20)), tmp_path / f"r{seed}"))
@@ -148,7 +168,9 @@ def test_fast_render_is_bit_identical_to_reference(tmp_path, which):
         _assert_same({k: v[i] for k, v in batch.items()}, ref, (obj.name, s, i, "views"))
   # from the object (scene built inside), with per-view K [V, 3, 3]
   K = cameras.intrinsics(40, 40, plan["fov"])
-  out = render.render_views(obj, plan["states"][1], plan["extrinsics"][1, :3], np.stack([K] * 3), 40, 40)
+  out = render.render_views(
+    obj, plan["states"][1], plan["extrinsics"][1, :3], np.stack([K] * 3), 40, 40
+  )
   for i in range(3):
     ref = render.render_frame_reference(obj, plan["states"][1], plan["extrinsics"][1, i], K, 40, 40)
     _assert_same({k: v[i] for k, v in out.items()}, ref, "obj")
@@ -181,9 +203,15 @@ def test_candidate_pixels_cover_every_hit_and_cull(tmp_path):
   ex = plan["extrinsics"][0]
   cand = render.candidate_pixels(scene, ex, np.broadcast_to(K, (len(ex), 3, 3)), H, W)
   assert np.all(np.diff(cand) > 0)
-  hits = np.concatenate([v * H * W + np.flatnonzero(
-      render.render_frame_reference(scene, None, e, K, H, W)["part"].reshape(-1) >= 0)
-      for v, e in enumerate(ex)])
+  hits = np.concatenate(
+    [
+      v * H * W
+      + np.flatnonzero(
+        render.render_frame_reference(scene, None, e, K, H, W)["part"].reshape(-1) >= 0
+      )
+      for v, e in enumerate(ex)
+    ]
+  )
   assert np.isin(hits, cand).all()  # conservative
   assert len(cand) < 0.8 * len(ex) * H * W  # and it does cull (the object fills ~1/3 of a view)
 
@@ -197,8 +225,11 @@ def test_big_mesh_culling_by_triangle_runs(monkeypatch):
   rng = np.random.default_rng(0)
   K = cameras.intrinsics(40, 40, 45.0)
   for e in _camera(scene, rng, n=4):
-    _assert_same(render.render_frame(scene, None, e, K, 40, 40),
-                 render.render_frame_reference(scene, None, e, K, 40, 40), "runs")
+    _assert_same(
+      render.render_frame(scene, None, e, K, 40, 40),
+      render.render_frame_reference(scene, None, e, K, 40, 40),
+      "runs",
+    )
 
 
 def test_shade_tables_match_reference_with_mixed_materials(tmp_path):
@@ -224,8 +255,28 @@ def test_shade_tables_match_reference_with_mixed_materials(tmp_path):
 
 def test_frac_is_python_remainder_bitwise():
   rng = np.random.default_rng(0)
-  x = np.concatenate([rng.standard_normal(200000) * 10.0 ** rng.integers(-8, 6, 200000),
-                      [0.0, -0.0, 1.0, -1.0, -2.0, 3.0, 1e-30, -1e-30, -1e-9, 0.5, -0.5,
-                       np.float32(1) - np.float32(2 ** -24), -np.float32(2 ** -24), 2.0 ** 23 + 1,
-                       -(2.0 ** 23) - 1, 2.0 ** 30, -(2.0 ** 30)]]).astype(np.float32)
+  x = np.concatenate(
+    [
+      rng.standard_normal(200000) * 10.0 ** rng.integers(-8, 6, 200000),
+      [
+        0.0,
+        -0.0,
+        1.0,
+        -1.0,
+        -2.0,
+        3.0,
+        1e-30,
+        -1e-30,
+        -1e-9,
+        0.5,
+        -0.5,
+        np.float32(1) - np.float32(2**-24),
+        -np.float32(2**-24),
+        2.0**23 + 1,
+        -(2.0**23) - 1,
+        2.0**30,
+        -(2.0**30),
+      ],
+    ]
+  ).astype(np.float32)
   np.testing.assert_array_equal(render._frac(x).view(np.uint32), (x % 1.0).view(np.uint32))

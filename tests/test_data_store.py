@@ -16,7 +16,9 @@ FIX = Path(__file__).parent / "fixtures" / "partnet_mobility"
 def test_frame_roundtrip_accuracy():
   rng = np.random.default_rng(0)
   rgb = rng.random((28, 42, 3)).astype(np.float32)
-  depth = np.where(rng.random((28, 42)) < 0.5, 0.0, rng.uniform(1.5, 2.7, (28, 42))).astype(np.float32)
+  depth = np.where(rng.random((28, 42)) < 0.5, 0.0, rng.uniform(1.5, 2.7, (28, 42))).astype(
+    np.float32
+  )
   part = np.where(depth > 0, rng.integers(0, 7, (28, 42)), -1)
   blobs, zr = store.encode_frame(rgb, depth, part)
   out = store.decode_frame(blobs, zr, 28, 42)
@@ -29,8 +31,26 @@ def test_frame_roundtrip_accuracy():
 
 
 def _build(tmp_path, *extra):
-  argv = ["--out", str(tmp_path / "ds"), "--train", "2", "--val", "1", "--test", "1", "--size", "28",
-          "--states", "3", "--views", "5", "--workers", "1", "--no-progress", *extra]
+  argv = [
+    "--out",
+    str(tmp_path / "ds"),
+    "--train",
+    "2",
+    "--val",
+    "1",
+    "--test",
+    "1",
+    "--size",
+    "28",
+    "--states",
+    "3",
+    "--views",
+    "5",
+    "--workers",
+    "1",
+    "--no-progress",
+    *extra,
+  ]
   return build.main(argv), tmp_path / "ds"
 
 
@@ -38,7 +58,11 @@ def test_build_resume_and_single_frame_access(tmp_path, monkeypatch):
   nfail, root = _build(tmp_path, "--pm-root", str(FIX))
   assert nfail == 0
   man = store.read_manifest(root)
-  assert [len(man["splits"][k]) for k in ("train", "val", "test")] in ([3, 1, 1], [2, 1, 2], [2, 2, 1])
+  assert [len(man["splits"][k]) for k in ("train", "val", "test")] in (
+    [3, 1, 1],
+    [2, 1, 2],
+    [2, 2, 1],
+  )
   name = man["splits"]["train"][0]
   rec = store.ObjectRecord(root, name)
   assert (rec.num_states, rec.num_views) == (3, 5)
@@ -57,7 +81,9 @@ def test_build_resume_and_single_frame_access(tmp_path, monkeypatch):
   # reading one frame touches only its own bytes (one pread of that frame's span)
   sizes = []
   orig = store.ObjectRecord._pread
-  monkeypatch.setattr(store.ObjectRecord, "_pread", lambda self, o, n: sizes.append(n) or orig(self, o, n))
+  monkeypatch.setattr(
+    store.ObjectRecord, "_pread", lambda self, o, n: sizes.append(n) or orig(self, o, n)
+  )
   rec.read_frames([0, 1], [[0, 3], [1, 2]])
   assert len(sizes) == 4 and sum(sizes) < (rec.dir / "frames.bin").stat().st_size / 3
   # records pickle (for grain workers) and still read
@@ -86,8 +112,19 @@ def test_broken_object_is_reported_and_skipped(tmp_path):
 def test_multiprocess_build_matches_single_process(tmp_path):
   a = tmp_path / "a"
   b = tmp_path / "b"
-  common = ["--train", "3", "--test", "1", "--size", "28", "--states", "2", "--views", "3",
-            "--no-progress"]
+  common = [
+    "--train",
+    "3",
+    "--test",
+    "1",
+    "--size",
+    "28",
+    "--states",
+    "2",
+    "--views",
+    "3",
+    "--no-progress",
+  ]
   assert build.main(["--out", str(a), "--workers", "1", *common]) == 0
   assert build.main(["--out", str(b), "--workers", "2", *common]) == 0
   ma, mb = store.read_manifest(a), store.read_manifest(b)
@@ -105,6 +142,7 @@ def _old_encode_frame(rgb, depth, part):
   import zlib
 
   from PIL import Image
+
   rgb8 = np.clip(np.round(np.asarray(rgb) * 255.0), 0, 255).astype(np.uint8)
   buf = io.BytesIO()
   Image.fromarray(rgb8).save(buf, format="PNG", compress_level=1)
@@ -113,14 +151,18 @@ def _old_encode_frame(rgb, depth, part):
   zmin, zmax = (float(depth[fg].min()), float(depth[fg].max())) if fg.any() else (0.0, 0.0)
   span = max(zmax - zmin, 1e-12)
   q = np.where(fg, np.round((depth - zmin) / span * 65534) + 1, 0).astype(np.uint16)
-  return [buf.getvalue(), zlib.compress(q.tobytes(), 3),
-          zlib.compress(np.asarray(part).astype(np.int8).tobytes(), 3)], (zmin, zmax)
+  return [
+    buf.getvalue(),
+    zlib.compress(q.tobytes(), 3),
+    zlib.compress(np.asarray(part).astype(np.int8).tobytes(), 3),
+  ], (zmin, zmax)
 
 
 def test_fast_encoder_decodes_like_the_old_one(tmp_path):
   """Rendered frames: the PNG writer gives a valid PNG of the same pixels, depth and part blobs
   are byte-identical to the old encoder's, and the batched encoder equals frame by frame."""
   from artsplat_jax.data.procedural import generate_object
+
   obj = load_object(generate_object("oven", 1, tmp_path / "o"))
   plan = build.plan_object(obj, "train", 0, num_states=2)
   K = cameras.intrinsics(30, 44, plan["fov"])
@@ -137,7 +179,9 @@ def test_fast_encoder_decodes_like_the_old_one(tmp_path):
     a, b = store.decode_frame(new, zr, 30, 44), store.decode_frame(old, zr_old, 30, 44)
     for k in a:
       np.testing.assert_array_equal(a[k], b[k])
-    np.testing.assert_array_equal(a["rgb"], np.clip(np.round(out["rgb"][v] * 255.0), 0, 255).astype(np.uint8))
+    np.testing.assert_array_equal(
+      a["rgb"], np.clip(np.round(out["rgb"][v] * 255.0), 0, 255).astype(np.uint8)
+    )
   assert batch[5][1] == (0.0, 0.0)
   with pytest.raises(ValueError, match="part labels"):
     store.encode_frames(out["rgb"], out["depth"], out["part"] + 200)
@@ -147,6 +191,7 @@ def test_png_writer_roundtrip_random():
   import io
 
   from PIL import Image
+
   rng = np.random.default_rng(1)
   for h, w in ((1, 1), (7, 13), (64, 3)):
     a = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)

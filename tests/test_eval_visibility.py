@@ -18,9 +18,9 @@ def plane_depth(extri, z0=0.0):
   R, t = E[:3, :3], E[:3, 3]
   j, i = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
   ray_c = np.stack([(j - K[0, 2]) / K[0, 0], (i - K[1, 2]) / K[1, 1], np.ones_like(j)], -1)
-  ray_w = ray_c @ R                      # Rᵀ applied to row vectors
+  ray_w = ray_c @ R  # Rᵀ applied to row vectors
   o = -R.T @ t
-  s = (z0 - o[2]) / ray_w[..., 2]        # X = o + s ray_w; camera z = s (ray_c has z = 1)
+  s = (z0 - o[2]) / ray_w[..., 2]  # X = o + s ray_w; camera z = s (ray_c has z = 1)
   return np.where(s > 0, s, 0.0)
 
 
@@ -55,7 +55,7 @@ def test_same_camera_sees_everything_and_occluders_hide():
 def test_camera_behind_sees_nothing():
   e = cameras.look_at([40.0], [10.0], 2.0)[0]
   back = e.copy()
-  back[:3, :3] = -back[:3, :3]          # facing away, same centre: points behind it
+  back[:3, :3] = -back[:3, :3]  # facing away, same centre: points behind it
   back[:3, 3] = -back[:3, :3] @ (-e[:3, :3].T @ e[:3, 3])
   d = plane_depth(e)
   assert not seen_mask(d[None], e[None], K[None], np.ones((1, H, W)), back[None], K[None]).any()
@@ -65,9 +65,9 @@ def test_psnr_masked_values():
   rng = np.random.default_rng(0)
   gt = rng.random((2, 8, 8, 3)).astype(np.float32)
   pred = gt.copy()
-  pred[0, :4] += 0.1                     # error only in the top half of view 0
+  pred[0, :4] += 0.1  # error only in the top half of view 0
   mask = np.zeros((2, 8, 8), bool)
-  mask[0, :4] = True                     # view 0: only erroneous pixels; view 1: empty
+  mask[0, :4] = True  # view 0: only erroneous pixels; view 1: empty
   mse = np.mean((np.clip(pred[0, :4], 0, 1) - gt[0, :4]) ** 2)
   out = psnr_masked(pred, gt, mask)
   np.testing.assert_allclose(out[0], -10 * np.log10(mse), rtol=1e-5)

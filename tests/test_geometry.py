@@ -60,7 +60,7 @@ def test_rotation_angle_is_the_relative_rotation_angle(a, th, b, phi):
   Rb = g.rodrigues(jnp.asarray(b), phi)
   Ra = g.rodrigues(jnp.asarray(a), th) @ Rb
   np.testing.assert_allclose(g.rotation_angle(Ra, Rb), th, atol=2e-3)
-  np.testing.assert_allclose(g.rotation_angle(Rb, Ra), th, atol=2e-3)   # symmetric
+  np.testing.assert_allclose(g.rotation_angle(Rb, Ra), th, atol=2e-3)  # symmetric
 
 
 def test_rotation_angle_batched_vmapped_and_finite_at_identity():
@@ -111,7 +111,7 @@ def test_quat_normalize_safe_at_zero():
   np.testing.assert_array_equal(g.quat_normalize(jnp.zeros(4)), [1, 0, 0, 0])
   grad = jax.grad(lambda q: g.quat_normalize(q).sum())(jnp.zeros(4))
   assert np.all(np.isfinite(grad))
-  np.testing.assert_allclose(g.quat_normalize(jnp.array([0.0, 0.0, 3.0, 4.0])), [0, 0, .6, .8])
+  np.testing.assert_allclose(g.quat_normalize(jnp.array([0.0, 0.0, 3.0, 4.0])), [0, 0, 0.6, 0.8])
 
 
 # ---------------------------------------------------------------- articulation
@@ -143,8 +143,9 @@ def test_articulate_prismatic_and_static(seed):
   axis = rng.normal(size=3).astype(np.float32)
   delta = float(rng.uniform(-2, 2))
   m1, q1 = g.articulate(m, q, 2, axis, jnp.zeros(3), delta)
-  np.testing.assert_allclose(m1 - m, np.broadcast_to(delta * axis / np.linalg.norm(axis), m.shape),
-                             atol=1e-5)
+  np.testing.assert_allclose(
+    m1 - m, np.broadcast_to(delta * axis / np.linalg.norm(axis), m.shape), atol=1e-5
+  )
   np.testing.assert_array_equal(q1, q)
   m0, q0 = g.articulate(m, q, 0, axis, jnp.zeros(3), delta)
   np.testing.assert_array_equal(m0, m)
@@ -222,9 +223,13 @@ def test_line_distance_zero_when_intersecting(x, a1, a2, s, t):
 
 
 def test_line_distance_parallel_and_skew_values():
-  d = g.line_distance(jnp.zeros(3), jnp.array([0., 0, 1]), jnp.array([2., 0, 5]), jnp.array([0., 0, -1]))
+  d = g.line_distance(
+    jnp.zeros(3), jnp.array([0.0, 0, 1]), jnp.array([2.0, 0, 5]), jnp.array([0.0, 0, -1])
+  )
   np.testing.assert_allclose(d, 2.0, atol=1e-6)
-  d = g.line_distance(jnp.zeros(3), jnp.array([1., 0, 0]), jnp.array([0., 0, 3]), jnp.array([0., 1, 0]))
+  d = g.line_distance(
+    jnp.zeros(3), jnp.array([1.0, 0, 0]), jnp.array([0.0, 0, 3]), jnp.array([0.0, 1, 0])
+  )
   np.testing.assert_allclose(d, 3.0, atol=1e-6)
 
 
@@ -253,16 +258,18 @@ def test_finite_gradients_at_degenerate_inputs():
   assert _all_finite(jax.grad(lambda a, t: g.rodrigues(a, t).sum(), (0, 1))(z3, 0.0))
   assert _all_finite(jax.grad(lambda a, t: g.quat_from_axis_angle(a, t).sum(), (0, 1))(z3, 0.0))
   # p = p_star
-  assert _all_finite(jax.grad(g.perpendicular_distance, (0, 1, 2))(z3, z3, jnp.array([0., 0, 1])))
+  assert _all_finite(jax.grad(g.perpendicular_distance, (0, 1, 2))(z3, z3, jnp.array([0.0, 0, 1])))
   assert _all_finite(jax.grad(g.perpendicular_distance, (0, 1, 2))(z3, z3, z3))
   # parallel and identical lines
   a = jnp.array([0.0, 0.0, 1.0])
-  assert _all_finite(jax.grad(g.line_distance, (0, 1, 2, 3))(z3, a, jnp.array([1., 0, 0]), a))
+  assert _all_finite(jax.grad(g.line_distance, (0, 1, 2, 3))(z3, a, jnp.array([1.0, 0, 0]), a))
   assert _all_finite(jax.grad(g.line_distance, (0, 1, 2, 3))(z3, a, z3, a))
   assert _all_finite(jax.grad(g.axis_angle_error_deg, (0, 1))(a, a))
   assert _all_finite(jax.grad(g.axis_angle_error_deg, (0, 1))(z3, z3))
   assert _all_finite(jax.grad(lambda r: g.rotmat_to_quat(r).sum())(jnp.eye(3)))
-  assert _all_finite(jax.grad(lambda r: g.rotmat_to_quat(r).sum())(jnp.diag(jnp.array([1., -1, -1]))))
+  assert _all_finite(
+    jax.grad(lambda r: g.rotmat_to_quat(r).sum())(jnp.diag(jnp.array([1.0, -1, -1])))
+  )
   assert _all_finite(jax.grad(lambda a, p: g.plucker(a, p).sum(), (0, 1))(z3, z3))
 
 
@@ -337,19 +344,31 @@ def test_fov_zero_is_finite():
 # ---------------------------------------------------------------- jit / vmap equal eager
 
 
-@pytest.mark.parametrize("fn,args", [
+@pytest.mark.parametrize(
+  "fn,args",
+  [
     (g.rodrigues, lambda r: (r.normal(size=(5, 3)), r.normal(size=5))),
     (g.quat_multiply, lambda r: (rand_quat(r, (5,)), rand_quat(r, (5,)))),
     (g.rotmat_to_quat, lambda r: (np.asarray(g.quat_to_rotmat(rand_quat(r, (5,)))),)),
     (g.line_distance, lambda r: tuple(r.normal(size=(5, 3)) for _ in range(4))),
     (g.axis_angle_error_deg, lambda r: (r.normal(size=(5, 3)), r.normal(size=(5, 3)))),
     (g.perpendicular_distance, lambda r: tuple(r.normal(size=(5, 3)) for _ in range(3))),
-    (lambda m, q, a, p, d: g.articulate(m, q, 1, a, p, d),
-     lambda r: (r.normal(size=(5, 3)), rand_quat(r, (5,)), r.normal(size=(5, 3)),
-                r.normal(size=(5, 3)), r.normal(size=5))),
-    (lambda e: g.pose_encoding_to_extri_intri(e, 28, 42),
-     lambda r: (np.concatenate([r.normal(size=(5, 7)), r.uniform(0.5, 1.5, (5, 2))], -1),)),
-])
+    (
+      lambda m, q, a, p, d: g.articulate(m, q, 1, a, p, d),
+      lambda r: (
+        r.normal(size=(5, 3)),
+        rand_quat(r, (5,)),
+        r.normal(size=(5, 3)),
+        r.normal(size=(5, 3)),
+        r.normal(size=5),
+      ),
+    ),
+    (
+      lambda e: g.pose_encoding_to_extri_intri(e, 28, 42),
+      lambda r: (np.concatenate([r.normal(size=(5, 7)), r.uniform(0.5, 1.5, (5, 2))], -1),),
+    ),
+  ],
+)
 def test_jit_and_vmap_match_eager(fn, args):
   rng = np.random.default_rng(0)
   xs = tuple(jnp.asarray(np.asarray(a, np.float32)) for a in args(rng))

@@ -9,82 +9,87 @@ from artsplat_jax.infer import predict as P
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
-    cfg = model_lib.ModelConfig.tiny(img_size=56)
-    graphdef, params = model_lib.init(cfg, 3)
-    path = P.save_model(tmp_path_factory.mktemp("ckpt"), cfg, params)
-    return cfg, params, path
+  cfg = model_lib.ModelConfig.tiny(img_size=56)
+  graphdef, params = model_lib.init(cfg, 3)
+  path = P.save_model(tmp_path_factory.mktemp("ckpt"), cfg, params)
+  return cfg, params, path
 
 
 def test_missing_checkpoint_is_a_clear_error(tmp_path):
-    with pytest.raises(P.MissingCheckpointError, match="config.json"):
-        P.load_model(tmp_path)
+  with pytest.raises(P.MissingCheckpointError, match="config.json"):
+    P.load_model(tmp_path)
 
 
 def test_round_trip_and_reconstruct(tiny):
-    cfg, params, path = tiny
-    m = P.load_model(path)
-    assert m.cfg == cfg
-    a = model_lib.flat_params(params)
-    b = model_lib.flat_params(m.params)
-    assert a.keys() == b.keys()
-    for k in a:
-        np.testing.assert_array_equal(np.asarray(a[k]), np.asarray(b[k]))
-    rng = np.random.default_rng(0)
-    images = rng.uniform(size=(2, 2, 56, 56, 3)).astype(np.float32)
-    recon, preds = P.reconstruct_images(m, images)
-    assert recon.num_states == 2 and recon.extrinsics.shape == (2, 2, 3, 4)
-    assert recon.num_gaussians > 0 and np.isfinite(recon.means).all()
-    np.testing.assert_allclose(np.linalg.norm(recon.quats, axis=-1), 1.0, atol=1e-5)
-    # Predicted K is moved to the pixel-centre convention.
-    np.testing.assert_allclose(recon.intrinsics[..., :2, 2],
-                               np.asarray(preds.intrinsics)[..., :2, 2] + 0.5, atol=1e-5)
-    with pytest.raises(ValueError, match="S >= 2"):
-        P.predict(m, images[:1])
+  cfg, params, path = tiny
+  m = P.load_model(path)
+  assert m.cfg == cfg
+  a = model_lib.flat_params(params)
+  b = model_lib.flat_params(m.params)
+  assert a.keys() == b.keys()
+  for k in a:
+    np.testing.assert_array_equal(np.asarray(a[k]), np.asarray(b[k]))
+  rng = np.random.default_rng(0)
+  images = rng.uniform(size=(2, 2, 56, 56, 3)).astype(np.float32)
+  recon, preds = P.reconstruct_images(m, images)
+  assert recon.num_states == 2 and recon.extrinsics.shape == (2, 2, 3, 4)
+  assert recon.num_gaussians > 0 and np.isfinite(recon.means).all()
+  np.testing.assert_allclose(np.linalg.norm(recon.quats, axis=-1), 1.0, atol=1e-5)
+  # Predicted K is moved to the pixel-centre convention.
+  np.testing.assert_allclose(
+    recon.intrinsics[..., :2, 2], np.asarray(preds.intrinsics)[..., :2, 2] + 0.5, atol=1e-5
+  )
+  with pytest.raises(ValueError, match="S >= 2"):
+    P.predict(m, images[:1])
 
 
 def test_mismatched_checkpoint_is_rejected(tiny, tmp_path):
-    cfg, params, path = tiny
-    other = model_lib.ModelConfig.tiny(img_size=56, embed_dim=64)
-    (tmp_path / "config.json").write_text((path / "config.json").read_text().replace(
-        f'"embed_dim": {cfg.embed_dim}', f'"embed_dim": {other.embed_dim}'))
-    (tmp_path / "params.npz").write_bytes((path / "params.npz").read_bytes())
-    with pytest.raises(ValueError, match="shape|match"):
-        P.load_model(tmp_path)
+  cfg, params, path = tiny
+  other = model_lib.ModelConfig.tiny(img_size=56, embed_dim=64)
+  (tmp_path / "config.json").write_text(
+    (path / "config.json")
+    .read_text()
+    .replace(f'"embed_dim": {cfg.embed_dim}', f'"embed_dim": {other.embed_dim}')
+  )
+  (tmp_path / "params.npz").write_bytes((path / "params.npz").read_bytes())
+  with pytest.raises(ValueError, match="shape|match"):
+    P.load_model(tmp_path)
 
 
 def test_padded_jitted_activation_matches_the_model_activation():
-    from artsplat_jax.model.heads.gaussian import activate_gaussians
+  from artsplat_jax.model.heads.gaussian import activate_gaussians
 
-    raw = np.random.default_rng(1).normal(size=(1500, 83)).astype(np.float32)
-    got = P.raw_activation(4)(raw)
-    ref = activate_gaussians(raw, 4)
-    for k in ref:
-        assert got[k].shape == np.asarray(ref[k]).shape
-        np.testing.assert_allclose(got[k], np.asarray(ref[k]), rtol=1e-5, atol=1e-6)
+  raw = np.random.default_rng(1).normal(size=(1500, 83)).astype(np.float32)
+  got = P.raw_activation(4)(raw)
+  ref = activate_gaussians(raw, 4)
+  for k in ref:
+    assert got[k].shape == np.asarray(ref[k]).shape
+    np.testing.assert_allclose(got[k], np.asarray(ref[k]), rtol=1e-5, atol=1e-6)
 
 
 def test_images_must_be_floats_in_unit_range(tiny):
-    cfg, _, path = tiny
-    m = P.load_model(path)
-    rng = np.random.default_rng(0)
-    u8 = rng.integers(0, 256, (2, 2, 56, 56, 3), dtype=np.uint8)
-    with pytest.raises(ValueError, match="dtype uint8.*divide by 255"):
-        P.predict(m, u8)
-    with pytest.raises(ValueError, match=r"\[0, 1\].*divide by 255"):
-        P.predict(m, u8.astype(np.float32))
-    with pytest.raises(ValueError, match=r"\[0, 1\]"):
-        P.check_images(rng.uniform(-1, 1, (2, 2, 56, 56, 3)).astype(np.float32), cfg)
-    ok = rng.uniform(size=(2, 2, 56, 56, 3)).astype(np.float32)
-    assert P.check_images(ok, cfg).dtype == np.float32
-    assert P.check_images(list(ok), cfg).shape == ok.shape  # per-state sequence
+  cfg, _, path = tiny
+  m = P.load_model(path)
+  rng = np.random.default_rng(0)
+  u8 = rng.integers(0, 256, (2, 2, 56, 56, 3), dtype=np.uint8)
+  with pytest.raises(ValueError, match="dtype uint8.*divide by 255"):
+    P.predict(m, u8)
+  with pytest.raises(ValueError, match=r"\[0, 1\].*divide by 255"):
+    P.predict(m, u8.astype(np.float32))
+  with pytest.raises(ValueError, match=r"\[0, 1\]"):
+    P.check_images(rng.uniform(-1, 1, (2, 2, 56, 56, 3)).astype(np.float32), cfg)
+  ok = rng.uniform(size=(2, 2, 56, 56, 3)).astype(np.float32)
+  assert P.check_images(ok, cfg).dtype == np.float32
+  assert P.check_images(list(ok), cfg).shape == ok.shape  # per-state sequence
 
 
 def test_much_smaller_images_warn(tiny):
-    cfg, _, _ = tiny                               # img_size 56
-    small = np.full((2, 2, 14, 14, 3), 0.5, np.float32)
-    with pytest.warns(UserWarning, match="14x14 px, much smaller than the model's 56"):
-        P.check_images(small, cfg)
-    import warnings
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        P.check_images(np.full((2, 2, 28, 28, 3), 0.5, np.float32), cfg)  # half: no warning
+  cfg, _, _ = tiny  # img_size 56
+  small = np.full((2, 2, 14, 14, 3), 0.5, np.float32)
+  with pytest.warns(UserWarning, match="14x14 px, much smaller than the model's 56"):
+    P.check_images(small, cfg)
+  import warnings
+
+  with warnings.catch_warnings():
+    warnings.simplefilter("error")
+    P.check_images(np.full((2, 2, 28, 28, 3), 0.5, np.float32), cfg)  # half: no warning

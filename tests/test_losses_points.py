@@ -17,8 +17,9 @@ S, V, H, W = 2, 2, 14, 14
 
 
 def cfg():
-  return ml_collections.ConfigDict(dict(gamma=1.0, alpha=0.2, quantile=0.98, min_elements=1000,
-                                        normal_scales=3))
+  return ml_collections.ConfigDict(
+    dict(gamma=1.0, alpha=0.2, quantile=0.98, min_elements=1000, normal_scales=3)
+  )
 
 
 def bumpy_points(seed=0):
@@ -33,8 +34,11 @@ def bumpy_points(seed=0):
 def test_zero_at_gt_with_unit_confidence():
   pts = bumpy_points()
   mask = jnp.ones((S, V, H, W), bool)
-  out = points_loss(dict(world_points=pts, world_points_conf=jnp.ones((S, V, H, W))),
-                    dict(points=pts, mask=mask), cfg())
+  out = points_loss(
+    dict(world_points=pts, world_points_conf=jnp.ones((S, V, H, W))),
+    dict(points=pts, mask=mask),
+    cfg(),
+  )
   for k in ("points_conf", "points_reg", "points_normal", "points"):
     assert abs(float(out[k])) < 1e-6, (k, out[k])
 
@@ -42,13 +46,14 @@ def test_zero_at_gt_with_unit_confidence():
 def test_constant_offset_regression_value_and_normals_unchanged():
   pts = bumpy_points()
   mask = jnp.ones((S, V, H, W), bool).at[:, :, 0].set(False)
-  off = jnp.array([0.3, 0.0, 0.4])           # |off| = 0.5 on every pixel
+  off = jnp.array([0.3, 0.0, 0.4])  # |off| = 0.5 on every pixel
   conf = jnp.full((S, V, H, W), 2.0)
-  out = points_loss(dict(world_points=pts + off, world_points_conf=conf),
-                    dict(points=pts, mask=mask), cfg())
+  out = points_loss(
+    dict(world_points=pts + off, world_points_conf=conf), dict(points=pts, mask=mask), cfg()
+  )
   np.testing.assert_allclose(out["points_reg"], 0.5, rtol=1e-5)
   np.testing.assert_allclose(out["points_conf"], 0.5 * 2.0 - 0.2 * np.log(2.0), rtol=1e-5)
-  assert abs(float(out["points_normal"])) < 1e-5       # a translation keeps every normal
+  assert abs(float(out["points_normal"])) < 1e-5  # a translation keeps every normal
 
 
 def test_normals_of_a_plane_and_scale_invariance():
@@ -69,18 +74,25 @@ def test_normals_of_a_plane_and_scale_invariance():
 def test_finite_gradients_empty_mask_and_degenerate_maps():
   pts = bumpy_points()
   conf = jnp.ones((S, V, H, W))
-  for gt, mask in ((pts, jnp.zeros((S, V, H, W), bool)),          # empty mask
-                   (jnp.zeros_like(pts), jnp.ones((S, V, H, W), bool)),   # all points equal
-                   (pts, jnp.ones((S, V, H, W), bool))):           # pred == gt (zero residual)
-    f = lambda p, c: points_loss(dict(world_points=p, world_points_conf=c),
-                                 dict(points=gt, mask=mask), cfg())["points"]
+  for gt, mask in (
+    (pts, jnp.zeros((S, V, H, W), bool)),  # empty mask
+    (jnp.zeros_like(pts), jnp.ones((S, V, H, W), bool)),  # all points equal
+    (pts, jnp.ones((S, V, H, W), bool)),
+  ):  # pred == gt (zero residual)
+    f = lambda p, c: points_loss(
+      dict(world_points=p, world_points_conf=c), dict(points=gt, mask=mask), cfg()
+    )["points"]
     val = f(pts, conf)
     g = jax.grad(f, (0, 1))(pts, conf)
     assert np.isfinite(float(val))
     assert all(np.all(np.isfinite(np.asarray(x))) for x in g)
-  zero = jax.jit(lambda p: points_loss(dict(world_points=p, world_points_conf=conf),
-                                       dict(points=pts, mask=jnp.zeros((S, V, H, W), bool)),
-                                       cfg())["points"])(pts)
+  zero = jax.jit(
+    lambda p: points_loss(
+      dict(world_points=p, world_points_conf=conf),
+      dict(points=pts, mask=jnp.zeros((S, V, H, W), bool)),
+      cfg(),
+    )["points"]
+  )(pts)
   assert float(zero) == 0.0
 
 
@@ -89,13 +101,16 @@ def test_compute_losses_switches_points_on_and_off():
   p = perfect_preds(b)
   c = loss_cfg()
   c.points = cfg().to_dict()
-  out = compute_losses(p, b, c)                     # no weight: not computed, no point head needed
+  out = compute_losses(p, b, c)  # no weight: not computed, no point head needed
   assert "points" not in out
   c.weights.points = 1.0
   with pytest.raises(ValueError, match="use_point_head"):
     compute_losses(dict(p, world_points=None, world_points_conf=None), b, c)
-  gt_pts = geo.unproject_depth(b["depth"].reshape(-1, H, W), b["extrinsics"].reshape(-1, 3, 4),
-                               b["intrinsics"].reshape(-1, 3, 3)).reshape(S, V, H, W, 3)
+  gt_pts = geo.unproject_depth(
+    b["depth"].reshape(-1, H, W),
+    b["extrinsics"].reshape(-1, 3, 4),
+    b["intrinsics"].reshape(-1, 3, 3),
+  ).reshape(S, V, H, W, 3)
   b = dict(b, points=gt_pts)
   p = dict(p, world_points=gt_pts + 0.1, world_points_conf=jnp.ones((S, V, H, W)))
   out = compute_losses(p, b, c)

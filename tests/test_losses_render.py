@@ -32,9 +32,14 @@ def scene():
   lbl = np.clip(part, 0, None)
   sv = np.arange(S)[:, None, None, None]
   # Material point positions at each state: the rest pose articulated by the state's value.
-  means, _ = geo.articulate(jnp.asarray(rest), jnp.tile(jnp.array([1.0, 0, 0, 0]), (S, V, H, W, 1)),
-                            jnp.asarray(jt[lbl]), jnp.asarray(axis[lbl]), jnp.asarray(pivot[lbl]),
-                            jnp.asarray(value[sv, lbl]))
+  means, _ = geo.articulate(
+    jnp.asarray(rest),
+    jnp.tile(jnp.array([1.0, 0, 0, 0]), (S, V, H, W, 1)),
+    jnp.asarray(jt[lbl]),
+    jnp.asarray(axis[lbl]),
+    jnp.asarray(pivot[lbl]),
+    jnp.asarray(value[sv, lbl]),
+  )
   jmap = np.zeros((S, V, H, W, 11), np.float32)
   jmap[..., 0:3] = np.eye(3)[jt[lbl]]
   jmap[..., 3:6] = axis[lbl]
@@ -57,16 +62,20 @@ def test_part_joints_recover_table():
 def test_perfect_joint_map_moves_state0_onto_state1():
   batch, jmap, means, _, _ = scene()
   quats = jnp.tile(jnp.array([1.0, 0, 0, 0]), (S, V, H, W, 1))
-  moved, mq = jax.jit(lambda m, q, j: gaussians_to_state(
-      m, q, j, batch["part"], batch["mask"], batch["joint_type"], 1))(means, quats, jmap)
+  moved, mq = jax.jit(
+    lambda m, q, j: gaussians_to_state(
+      m, q, j, batch["part"], batch["mask"], batch["joint_type"], 1
+    )
+  )(means, quats, jmap)
   # State-0 Gaussians now sit where the same pixels' material is in state 1 (same rest grid).
   np.testing.assert_allclose(moved[0], means[1], atol=1e-5)
-  np.testing.assert_allclose(moved[1], means[1], atol=1e-6)        # already in state 1
+  np.testing.assert_allclose(moved[1], means[1], atol=1e-6)  # already in state 1
   # Revolute pixels' rotation changed by Δθ = 0.7 about z; others unchanged.
   rev = np.asarray(batch["part"][0] == 1)
   want = np.asarray(geo.quat_from_axis_angle(jnp.array([0.0, 0, 1]), 0.7))
-  np.testing.assert_allclose(np.asarray(mq[0])[rev], np.broadcast_to(want, (rev.sum(), 4)),
-                             atol=1e-6)
+  np.testing.assert_allclose(
+    np.asarray(mq[0])[rev], np.broadcast_to(want, (rev.sum(), 4)), atol=1e-6
+  )
   np.testing.assert_allclose(np.asarray(mq[0])[~rev], [[1, 0, 0, 0]] * int((~rev).sum()))
 
 
@@ -74,18 +83,27 @@ def test_render_loss_gradients_reach_joint_map():
   batch, jmap, means, _, _ = scene()
   n = (S, V, H, W)
   rng = np.random.default_rng(0)
-  g = Gaussians(means=means, quats=jnp.tile(jnp.array([1.0, 0, 0, 0]), n + (1,)),
-                scales=jnp.full(n + (3,), 0.03), opacities=jnp.full(n, 0.9),
-                sh=jnp.asarray(rng.normal(size=n + (4, 3)) * 0.5, jnp.float32))
+  g = Gaussians(
+    means=means,
+    quats=jnp.tile(jnp.array([1.0, 0, 0, 0]), n + (1,)),
+    scales=jnp.full(n + (3,), 0.03),
+    opacities=jnp.full(n, 0.9),
+    sh=jnp.asarray(rng.normal(size=n + (4, 3)) * 0.5, jnp.float32),
+  )
   f = 20.0
   K3 = jnp.array([[f, 0, W / 2], [0, f, H / 2], [0, 0, 1]])
   eye = jnp.concatenate([jnp.eye(3), jnp.zeros((3, 1))], -1)
-  preds = dict(gaussians=g, joint_map=jmap, extrinsics=jnp.broadcast_to(eye, (S, V, 3, 4)),
-               intrinsics=jnp.broadcast_to(K3, (S, V, 3, 3)))
+  preds = dict(
+    gaussians=g,
+    joint_map=jmap,
+    extrinsics=jnp.broadcast_to(eye, (S, V, 3, 4)),
+    intrinsics=jnp.broadcast_to(K3, (S, V, 3, 3)),
+  )
   images = jnp.asarray(rng.random((S, V, H, W, 3)), jnp.float32)
   b = dict(batch, images=images)
-  cfg = ml_collections.ConfigDict(dict(lpips_weight=0.0, background=(1.0, 1.0, 1.0),
-                                       gaussian_stride=1))
+  cfg = ml_collections.ConfigDict(
+    dict(lpips_weight=0.0, background=(1.0, 1.0, 1.0), gaussian_stride=1)
+  )
   loss = lambda j: render_loss(dict(preds, joint_map=j), b, cfg)["rgb"]
   val, grad = jax.jit(jax.value_and_grad(loss))(jmap)
   assert np.isfinite(float(val))

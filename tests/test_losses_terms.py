@@ -38,8 +38,8 @@ def make_example(seed=0):
   prismatic part 2, one background row. Consistent GT joint map from the part table."""
   rng = np.random.default_rng(seed)
   part = np.zeros((S, V, H, W), np.int32)
-  part[..., :, W // 2:] = 1
-  part[..., H // 2:, W // 2:] = 2
+  part[..., :, W // 2 :] = 1
+  part[..., H // 2 :, W // 2 :] = 2
   part[..., 0, :] = -1
   mask = part >= 0
   jt = np.array([0, 1, 2, 0], np.int32)
@@ -67,9 +67,17 @@ def make_example(seed=0):
   extr = np.concatenate([R, t[..., None]], -1).astype(np.float32)
   K_ = np.array([[20.0, 0, W / 2], [0, 21.0, H / 2], [0, 0, 1]], np.float32)
   intr = np.broadcast_to(K_, (S, V, 3, 3)).copy()
-  batch = dict(images=rng.random((S, V, H, W, 3)).astype(np.float32), depth=depth, mask=mask,
-               part=part, joint_map=jmap, joint_type=jt, part_valid=np.array([1, 1, 1, 0], bool),
-               extrinsics=extr, intrinsics=intr)
+  batch = dict(
+    images=rng.random((S, V, H, W, 3)).astype(np.float32),
+    depth=depth,
+    mask=mask,
+    part=part,
+    joint_map=jmap,
+    joint_type=jt,
+    part_valid=np.array([1, 1, 1, 0], bool),
+    extrinsics=extr,
+    intrinsics=intr,
+  )
   return {k: jnp.asarray(v) for k, v in batch.items()}
 
 
@@ -79,8 +87,12 @@ def perfect_preds(batch, n_iter=4):
   jm = batch["joint_map"]
   # Logits: a large margin on the GT class so CE ~ 0.
   jm = jm.at[..., 0:3].set(jnp.where(jm[..., 0:3] > 0.5, 30.0, -30.0))
-  return dict(pose_enc_list=jnp.broadcast_to(enc, (n_iter,) + enc.shape), depth=batch["depth"],
-              depth_conf=jnp.ones_like(batch["depth"]), joint_map=jm)
+  return dict(
+    pose_enc_list=jnp.broadcast_to(enc, (n_iter,) + enc.shape),
+    depth=batch["depth"],
+    depth_conf=jnp.ones_like(batch["depth"]),
+    joint_map=jm,
+  )
 
 
 def test_perfect_predictions_give_zero_or_floor():
@@ -89,8 +101,18 @@ def test_perfect_predictions_give_zero_or_floor():
   # The mask gate of the pose loss needs > 100 valid pixels in frame 0; 14x14 minus 1 row has 182.
   cfg = loss_cfg()
   out = jax.jit(lambda p, b: compute_losses(p, b, cfg))(p, b)
-  for k in ("pose_T", "pose_R", "pose_FL", "depth_reg", "depth_grad", "joint_axis",
-            "joint_pivot", "joint_theta", "joint_d", "consist"):
+  for k in (
+    "pose_T",
+    "pose_R",
+    "pose_FL",
+    "depth_reg",
+    "depth_grad",
+    "joint_axis",
+    "joint_pivot",
+    "joint_theta",
+    "joint_d",
+    "consist",
+  ):
     assert abs(float(out[k])) < 1e-5, (k, out[k])
   assert float(out["joint_type"]) < 1e-10
   # conf = 1 exactly: conf term = e·1 − 0.2·log 1 = 0.
@@ -142,7 +164,7 @@ def test_depth_loss_values():
 def grad_loss_numpy(pred, gt, mask, scales=4):
   tot = 0.0
   for k in range(scales):
-    s = 2 ** k
+    s = 2**k
     p, g, m = pred[:, ::s, ::s], gt[:, ::s, ::s], mask[:, ::s, ::s].astype(np.float64)
     d = m * (p - g)
     gx = np.minimum(np.abs(np.diff(d, axis=2)) * m[:, :, 1:] * m[:, :, :-1], 100)
@@ -155,8 +177,9 @@ def test_gradient_loss_matches_numpy():
   rng = np.random.default_rng(1)
   pred, gt = rng.random((3, 17, 23)), rng.random((3, 17, 23))
   mask = rng.random((3, 17, 23)) > 0.3
-  got = gradient_loss(jnp.asarray(pred, jnp.float32), jnp.asarray(gt, jnp.float32),
-                      jnp.asarray(mask))
+  got = gradient_loss(
+    jnp.asarray(pred, jnp.float32), jnp.asarray(gt, jnp.float32), jnp.asarray(mask)
+  )
   np.testing.assert_allclose(got, grad_loss_numpy(pred, gt, mask), rtol=1e-5)
 
 
@@ -260,18 +283,21 @@ def test_jit_vmap_grad_random_preds():
   batch = [make_example(i) for i in range(2)]
   bb = jax.tree.map(lambda *x: jnp.stack(x), *batch)
   rng = np.random.default_rng(3)
-  preds = dict(pose_enc_list=jnp.asarray(rng.normal(size=(2, 4, S, V, 9)), jnp.float32),
-               depth=jnp.asarray(rng.random((2, S, V, H, W)), jnp.float32),
-               depth_conf=jnp.asarray(1 + rng.random((2, S, V, H, W)), jnp.float32),
-               joint_map=jnp.asarray(rng.normal(size=(2, S, V, H, W, 11)), jnp.float32))
+  preds = dict(
+    pose_enc_list=jnp.asarray(rng.normal(size=(2, 4, S, V, 9)), jnp.float32),
+    depth=jnp.asarray(rng.random((2, S, V, H, W)), jnp.float32),
+    depth_conf=jnp.asarray(1 + rng.random((2, S, V, H, W)), jnp.float32),
+    joint_map=jnp.asarray(rng.normal(size=(2, S, V, H, W, 11)), jnp.float32),
+  )
   cfg = loss_cfg()
   f = jax.jit(jax.vmap(lambda p, b: compute_losses(p, b, cfg)["total"]))
   vals = f(preds, bb)
   assert vals.shape == (2,) and np.all(np.isfinite(np.asarray(vals)))
   single = compute_losses(jax.tree.map(lambda x: x[1], preds), batch[1], cfg)["total"]
   np.testing.assert_allclose(vals[1], single, rtol=1e-5)
-  g = jax.jit(jax.grad(lambda p: jnp.sum(jax.vmap(
-      lambda p, b: compute_losses(p, b, cfg)["total"])(p, bb))))(preds)
+  g = jax.jit(
+    jax.grad(lambda p: jnp.sum(jax.vmap(lambda p, b: compute_losses(p, b, cfg)["total"])(p, bb)))
+  )(preds)
   for leaf in jax.tree.leaves(g):
     assert np.all(np.isfinite(np.asarray(leaf)))
     assert np.any(np.asarray(leaf) != 0)
@@ -302,8 +328,11 @@ def test_type_balance_weights_classes_equally():
   # the balanced one is the mean over the classes present.
   jm = b["joint_map"]
   static = (jm[..., 0] > 0.5)[..., None]
-  p["joint_map"] = p["joint_map"].at[..., 0:3].set(jnp.where(static, jnp.where(
-      jm[..., 0:3] > 0.5, 30.0, -30.0), 0.0))
+  p["joint_map"] = (
+    p["joint_map"]
+    .at[..., 0:3]
+    .set(jnp.where(static, jnp.where(jm[..., 0:3] > 0.5, 30.0, -30.0), 0.0))
+  )
   fg, oh = np.asarray(b["mask"]), np.asarray(jm[..., 0:3]) > 0.5
   n = [(fg & oh[..., c]).sum() for c in range(3)]
   cfg = loss_cfg().joint
@@ -312,10 +341,12 @@ def test_type_balance_weights_classes_equally():
   cfg.type_balance = True
   bal = float(joint_loss(p, b, cfg)["joint_type"])
   present = [c for c in range(3) if n[c] > 0]
-  np.testing.assert_allclose(bal, np.log(3.0) * len([c for c in present if c > 0]) / len(present),
-                             rtol=1e-4)
+  np.testing.assert_allclose(
+    bal, np.log(3.0) * len([c for c in present if c > 0]) / len(present), rtol=1e-4
+  )
   # Jit/grad-safe and finite with an empty mask.
   b0 = dict(b, mask=jnp.zeros_like(b["mask"]))
   g = jax.grad(lambda jmp: joint_loss(dict(p, joint_map=jmp), b0, cfg)["joint_type"])(
-      p["joint_map"])
+    p["joint_map"]
+  )
   assert np.all(np.isfinite(np.asarray(g)))

@@ -26,7 +26,7 @@ def _qkv(rng, B, h, tq, tk, d, dtype=np.float32):
 def _mask(rng, shape, tq):
   m = rng.random(shape) > 0.4
   if shape[-2] == tq:
-    m[(0,) * (len(shape) - 2) + (3,)] = False   # a fully masked row: uniform in the reference
+    m[(0,) * (len(shape) - 2) + (3,)] = False  # a fully masked row: uniform in the reference
   return jnp.asarray(m)
 
 
@@ -34,12 +34,12 @@ def _mask(rng, shape, tq):
 # the chooser makes: remainder row blocks, divisor row blocks, several groups per block, one
 # block, cross-attention (Tq != Tk), row-broadcast and head-broadcast masks.
 CASES = [
-    (2, 3, 37, 37, 8, None, 4 * 37 * 8, 0, 1),                  # 37 prime: 8-row blocks + 5
-    (2, 3, 37, 37, 8, (2, 1, 37, 37), 4 * 37 * 8, 0, 1),
-    (1, 2, 29, 31, 16, (1, 2, 1, 31), 10 ** 9, 0, 10 ** 9),     # one block, 2 groups
-    (2, 2, 41, 23, 8, (2, 2, 41, 23), 4 * 23 * 7, 0, 1),        # 41 prime, Tq > Tk
-    (1, 4, 30, 30, 8, None, 10 ** 9, 7, 1),                     # max_rows 7 -> 6-row blocks
-    (3, 2, 12, 45, 8, (12, 45), 10 ** 9, 0, 4 * 12 * 45 * 3),   # 2-D mask; 3 groups per block
+  (2, 3, 37, 37, 8, None, 4 * 37 * 8, 0, 1),  # 37 prime: 8-row blocks + 5
+  (2, 3, 37, 37, 8, (2, 1, 37, 37), 4 * 37 * 8, 0, 1),
+  (1, 2, 29, 31, 16, (1, 2, 1, 31), 10**9, 0, 10**9),  # one block, 2 groups
+  (2, 2, 41, 23, 8, (2, 2, 41, 23), 4 * 23 * 7, 0, 1),  # 41 prime, Tq > Tk
+  (1, 4, 30, 30, 8, None, 10**9, 7, 1),  # max_rows 7 -> 6-row blocks
+  (3, 2, 12, 45, 8, (12, 45), 10**9, 0, 4 * 12 * 45 * 3),  # 2-D mask; 3 groups per block
 ]
 
 
@@ -66,10 +66,10 @@ def test_blockwise_matches_reference_fp32(case):
 
 def test_blockwise_layouts_are_what_the_cases_claim():
   assert A.attention_blocks(6, 37, 37, 4 * 37 * 8, 0, 1) == (1, 8)
-  assert A.attention_blocks(2, 29, 31, 10 ** 9, 0, 10 ** 9) == (2, 29)
+  assert A.attention_blocks(2, 29, 31, 10**9, 0, 10**9) == (2, 29)
   assert A.attention_blocks(4, 41, 23, 4 * 23 * 7, 0, 1) == (1, 7)
-  assert A.attention_blocks(4, 30, 30, 10 ** 9, 7, 1) == (1, 6)
-  assert A.attention_blocks(6, 12, 45, 10 ** 9, 0, 4 * 12 * 45 * 3) == (3, 12)
+  assert A.attention_blocks(4, 30, 30, 10**9, 7, 1) == (1, 6)
+  assert A.attention_blocks(6, 12, 45, 10**9, 0, 4 * 12 * 45 * 3) == (3, 12)
 
 
 @pytest.mark.parametrize("masked", [False, True])
@@ -89,9 +89,10 @@ def test_blockwise_bf16_close_to_reference(masked):
   assert _rel(fused, exact) <= 1e-2
   assert _rel(fused, exact) <= _rel(ref, exact) + 1e-3
   w = jnp.asarray(rng.normal(size=(B, h, tq, d)).astype(np.float32))
-  loss = lambda f: (lambda *a: jnp.sum(f(*a).astype(jnp.float32) * w))   # noqa: E731
-  gf = jax.grad(loss(lambda *a: A.attention_blockwise(*a, mask=m, block_bytes=4 * tq * 8)),
-                argnums=(0, 1, 2))(q, k, v)
+  loss = lambda f: lambda *a: jnp.sum(f(*a).astype(jnp.float32) * w)  # noqa: E731
+  gf = jax.grad(
+    loss(lambda *a: A.attention_blockwise(*a, mask=m, block_bytes=4 * tq * 8)), argnums=(0, 1, 2)
+  )(q, k, v)
   ge = jax.grad(loss(lambda *a: A.attention_reference(*a, mask=m)), argnums=(0, 1, 2))(*f32)
   for name, a, b in zip("qkv", gf, ge):
     assert a.dtype == jnp.bfloat16
@@ -99,24 +100,31 @@ def test_blockwise_bf16_close_to_reference(masked):
 
 
 def test_blocks_never_pad_and_respect_budget():
-  for groups, tq, tk in [(16, 2088, 2088), (16, 8232, 8232), (128, 261, 261), (1, 1, 7),
-                         (4, 2089, 2089), (3, 97, 5), (16, 44000, 44000)]:
-    for bb in (1, 4 * tk, 2 ** 20, A.DEFAULT_BLOCK_BYTES):
+  for groups, tq, tk in [
+    (16, 2088, 2088),
+    (16, 8232, 8232),
+    (128, 261, 261),
+    (1, 1, 7),
+    (4, 2089, 2089),
+    (3, 97, 5),
+    (16, 44000, 44000),
+  ]:
+    for bb in (1, 4 * tk, 2**20, A.DEFAULT_BLOCK_BYTES):
       gb, bq = A.attention_blocks(groups, tq, tk, bb)
       assert groups % gb == 0 and 1 <= bq <= tq
-      assert gb * bq * tk * 4 <= max(bb, 4 * tk)          # one row is the floor
+      assert gb * bq * tk * 4 <= max(bb, 4 * tk)  # one row is the floor
       segs = A._row_segments(tq, bq)
       assert sum(rows * n for _, rows, n in segs) == tq  # covers exactly the queries, no pad
       assert len(segs) <= 2
   # Fits: one block, no loop. 2,088 tokens (8 × 224²) is whole rows of one head.
   assert A.attention_blocks(16, 2088, 2088) == (1, 2088)
-  assert A.attention_blocks(16, 8232, 8232) == (1, 2058)   # 8 × 448²: 4 blocks per head
-  assert A.attention_blocks(128, 261, 261) == (8, 261)     # frame attention at 224²
-  assert A.attention_blocks(1, 37, 37, 10 ** 9) == (1, 37)
+  assert A.attention_blocks(16, 8232, 8232) == (1, 2058)  # 8 × 448²: 4 blocks per head
+  assert A.attention_blocks(128, 261, 261) == (8, 261)  # frame attention at 224²
+  assert A.attention_blocks(1, 37, 37, 10**9) == (1, 37)
   # A prime row count takes budget-sized blocks and one remainder instead of 1-row blocks.
   gb, bq = A.attention_blocks(4, 2089, 2089, 4 * 2089 * 100)
   assert (gb, bq) == (1, 100) and A._row_segments(2089, 100)[-1] == (2000, 89, 1)
-  assert A.attention_blocks(4, 2088, 2088, 10 ** 12, max_rows=2048)[1] == 1044
+  assert A.attention_blocks(4, 2088, 2088, 10**12, max_rows=2048)[1] == 1044
   with pytest.raises(ValueError, match="tk must be >= 1"):
     A.attention_blocks(1, 3, 0)
 
@@ -124,10 +132,15 @@ def test_blocks_never_pad_and_respect_budget():
 def test_blockwise_jit_vmap_and_degenerate_inputs():
   rng = np.random.default_rng(3)
   q, k, v = _qkv(rng, 2, 2, 9, 9, 8)
-  f = jax.vmap(lambda q, k, v: A.attention_blockwise(q[None], k[None], v[None],
-                                                     block_bytes=4 * 9 * 4)[0])
-  np.testing.assert_allclose(np.asarray(jax.jit(f)(q, k, v)),
-                             np.asarray(A.attention_reference(q, k, v)), rtol=1e-5, atol=1e-6)
+  f = jax.vmap(
+    lambda q, k, v: A.attention_blockwise(q[None], k[None], v[None], block_bytes=4 * 9 * 4)[0]
+  )
+  np.testing.assert_allclose(
+    np.asarray(jax.jit(f)(q, k, v)),
+    np.asarray(A.attention_reference(q, k, v)),
+    rtol=1e-5,
+    atol=1e-6,
+  )
   # All-masked, zero inputs: finite values and gradients, equal to the reference's.
   z = jnp.zeros((1, 1, 5, 4))
   m = jnp.zeros((1, 1, 5, 5), bool)
@@ -155,13 +168,13 @@ def test_select_attention_per_platform(monkeypatch):
   assert sel("cpu", jnp.bfloat16, 64, 2088, 2088, True) == "blockwise"
   assert sel("gpu", jnp.bfloat16, 64, 2088, 2088, False) == "cudnn"
   assert sel("cuda", jnp.float16, 128, 7, 9, True) == "cudnn"
-  assert sel("gpu", jnp.float32, 64, 2088, 2088, False) == "blockwise"   # cuDNN: bf16/fp16
+  assert sel("gpu", jnp.float32, 64, 2088, 2088, False) == "blockwise"  # cuDNN: bf16/fp16
   assert sel("gpu", jnp.bfloat16, 256, 2088, 2088, False) == "blockwise"
   assert sel("rocm", jnp.bfloat16, 64, 2088, 2088, False) == "blockwise"
   assert sel("tpu", jnp.bfloat16, 64, 2048, 2048, False) == "splash"
   assert sel("tpu", jnp.float32, 64, 2048, 1024, False) == "splash"
-  assert sel("tpu", jnp.bfloat16, 64, 2088, 2088, False) == "blockwise"   # not 128-multiples
-  assert sel("tpu", jnp.bfloat16, 64, 2048, 2048, True) == "blockwise"    # dynamic mask
+  assert sel("tpu", jnp.bfloat16, 64, 2088, 2088, False) == "blockwise"  # not 128-multiples
+  assert sel("tpu", jnp.bfloat16, 64, 2048, 2048, True) == "blockwise"  # dynamic mask
   # Overrides: argument, then environment; platform kernels still need their conditions.
   assert sel("cpu", jnp.float32, 64, 8, 8, False, "reference") == "reference"
   assert sel("cpu", jnp.bfloat16, 64, 8, 8, False, "cudnn") == "blockwise"
@@ -177,8 +190,7 @@ def test_dot_product_attention_uses_blockwise_on_cpu(monkeypatch):
   monkeypatch.delenv("ARTSPLAT_ATTENTION", raising=False)
   calls = []
   real = A.attention_blockwise
-  monkeypatch.setattr(A, "attention_blockwise",
-                      lambda *a, **kw: calls.append(kw) or real(*a, **kw))
+  monkeypatch.setattr(A, "attention_blockwise", lambda *a, **kw: calls.append(kw) or real(*a, **kw))
   rng = np.random.default_rng(0)
   q, k, v = _qkv(rng, 1, 2, 10, 10, 8)
   out = A.dot_product_attention(q, k, v, q_chunk=4)
@@ -186,16 +198,19 @@ def test_dot_product_attention_uses_blockwise_on_cpu(monkeypatch):
   assert _rel(out, A.attention_reference(q, k, v)) <= 1e-5
 
 
-@pytest.mark.parametrize("platform,kernel", [("gpu", "attention_cudnn"),
-                                             ("tpu", "attention_splash")])
+@pytest.mark.parametrize(
+  "platform,kernel", [("gpu", "attention_cudnn"), ("tpu", "attention_splash")]
+)
 def test_platform_kernel_failure_falls_back_to_xla(monkeypatch, platform, kernel):
   """On CPU the cuDNN call itself raises ("cuDNN is not detected") while tracing; the splash
   kernel is made to raise. Both must fall back to the blockwise XLA version with a warning."""
   monkeypatch.delenv("ARTSPLAT_ATTENTION", raising=False)
   monkeypatch.setattr(A, "_platform", lambda: platform)
   if kernel == "attention_splash":
+
     def boom(*a, **kw):
       raise NotImplementedError("no TPU here")
+
     monkeypatch.setattr(A, "attention_splash", boom)
   rng = np.random.default_rng(1)
   q, k, v = _qkv(rng, 1, 2, 128, 128, 64, jnp.bfloat16)

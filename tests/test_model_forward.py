@@ -10,7 +10,7 @@ import pytest
 
 from artsplat_jax.model import ModelConfig, Predictions, apply, init, validate_images
 
-H = W = 28   # 2×2 patches: keeps every eager op tiny; the DPT resizes still run at all stages.
+H = W = 28  # 2×2 patches: keeps every eager op tiny; the DPT resizes still run at all stages.
 
 
 def _images(S, V, h=H, w=W, seed=0):
@@ -46,7 +46,7 @@ def test_tiny_forward_three_states(tiny):
   """S = 3 states × V = 2 views: every output's shape, activations, and the state signal."""
   cfg, graphdef, params = tiny
   x = np.array(_images(3, 2))
-  x[1] = x[0]                       # states 0 and 1 see identical images
+  x[1] = x[0]  # states 0 and 1 see identical images
   out = apply(graphdef, params, jnp.asarray(x))
   _check_shapes(out, cfg, 3, 2, H, W)
   # Activations: depth/conf positive (exp, 1+exp), unit axis channels, unit wxyz quats,
@@ -54,8 +54,9 @@ def test_tiny_forward_three_states(tiny):
   assert float(out.depth.min()) > 0 and float(out.depth_conf.min()) > 1
   n = jnp.linalg.norm(out.joint_map[..., 3:6], axis=-1)
   np.testing.assert_allclose(np.asarray(n), 1.0, atol=1e-4)
-  np.testing.assert_allclose(np.asarray(jnp.linalg.norm(out.gaussians.quats, axis=-1)), 1.0,
-                             atol=1e-4)
+  np.testing.assert_allclose(
+    np.asarray(jnp.linalg.norm(out.gaussians.quats, axis=-1)), 1.0, atol=1e-4
+  )
   R, t = out.extrinsics[..., :3, :3], out.extrinsics[..., :3, 3]
   cam = jnp.einsum("svij,svhwj->svhwi", R, out.points) + t[:, :, None, None]
   np.testing.assert_allclose(np.asarray(cam[..., 2]), np.asarray(out.depth), rtol=1e-3, atol=1e-4)
@@ -70,24 +71,28 @@ def test_csa_keys_exclude_own_state():
   """Changing state 0's images leaves z̃_0's CSA keys/values untouched (only other states)."""
   from artsplat_jax.model.csa import CrossStateAttention
   from artsplat_jax.model.layers import NumpyRngs
+
   csa = CrossStateAttention(16, 4, rngs=NumpyRngs(0))
   rng = np.random.default_rng(0)
   z = jnp.asarray(rng.normal(size=(3, 16)).astype(np.float32))
   f = rng.normal(size=(3, 5, 16)).astype(np.float32)
   a = csa(z, jnp.asarray(f))
   f2 = f.copy()
-  f2[0] = rng.normal(size=(5, 16))   # (a constant shift would vanish in LN)
+  f2[0] = rng.normal(size=(5, 16))  # (a constant shift would vanish in LN)
   b = csa(z, jnp.asarray(f2))
   np.testing.assert_allclose(np.asarray(a[0]), np.asarray(b[0]), atol=1e-5)
   assert float(jnp.abs(a[1] - b[1]).max()) > 1e-3 and float(jnp.abs(a[2] - b[2]).max()) > 1e-3
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("overrides", [
-    dict(use_csa=False),                                   # state token kept, FiLM from z^bb
-    dict(use_csa=False, use_state_tokens=False),           # no state token, no CSA, no FiLM
-    dict(joint_head_mode="single"),                        # one 11-channel head, no FiLM
-])
+@pytest.mark.parametrize(
+  "overrides",
+  [
+    dict(use_csa=False),  # state token kept, FiLM from z^bb
+    dict(use_csa=False, use_state_tokens=False),  # no state token, no CSA, no FiLM
+    dict(joint_head_mode="single"),  # one 11-channel head, no FiLM
+  ],
+)
 def test_ablations(overrides):
   cfg = ModelConfig.tiny(**overrides)
   graphdef, params = init(cfg, 0)
@@ -105,16 +110,21 @@ def test_no_state_tokens_is_vggt_token_layout():
   assert cfg.num_special_tokens == 5 and ModelConfig.tiny().num_special_tokens == 6
 
 
-@pytest.mark.parametrize("bad, msg", [
+@pytest.mark.parametrize(
+  "bad, msg",
+  [
     (np.zeros((2, 2, 27, 28, 3), np.float32), "multiples of 14"),
     (np.zeros((1, 2, 28, 28, 3), np.float32), "S >= 2"),
     (np.zeros((2, 2, 28, 28, 4), np.float32), "3 \\(RGB\\) channels"),
     (np.zeros((2, 28, 28, 3), np.float32), "expected \\[S, V, H, W, 3\\]"),
-    ([np.zeros((2, 28, 28, 3), np.float32), np.zeros((3, 28, 28, 3), np.float32)],
-     "unequal views per state"),
+    (
+      [np.zeros((2, 28, 28, 3), np.float32), np.zeros((3, 28, 28, 3), np.float32)],
+      "unequal views per state",
+    ),
     (np.full((2, 1, 28, 28, 3), np.nan, np.float32), "non-finite"),
     (np.zeros((5, 1, 28, 28, 3), np.float32), "max_states"),
-])
+  ],
+)
 def test_bad_input_raises(bad, msg):
   with pytest.raises(ValueError, match=msg):
     validate_images(bad, ModelConfig.tiny())
@@ -131,8 +141,13 @@ def test_apply_validates(tiny):
 def _loss(graphdef, images):
   def f(params):
     out = apply(graphdef, params, images)
-    return (jnp.mean(out.depth) + jnp.mean(out.joint_map ** 2) + jnp.mean(out.pose_enc ** 2)
-            + jnp.mean(out.gaussians_raw ** 2))
+    return (
+      jnp.mean(out.depth)
+      + jnp.mean(out.joint_map**2)
+      + jnp.mean(out.pose_enc**2)
+      + jnp.mean(out.gaussians_raw**2)
+    )
+
   return f
 
 

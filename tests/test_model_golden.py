@@ -34,14 +34,18 @@ def test_vggt_tiny_golden(patch_embed):
   for i in range(cfg.depth):
     np.testing.assert_allclose(np.asarray(out.tokens[i])[:, 0], z[f"agg/{i}"][0], atol=TOL, rtol=0)
   np.testing.assert_allclose(np.asarray(out.pose_enc)[:, 0], z["out/pose_enc"][0], atol=TOL, rtol=0)
-  np.testing.assert_allclose(np.asarray(out.depth)[:, 0], z["out/depth"][0, ..., 0], atol=TOL,
-                             rtol=0)
-  np.testing.assert_allclose(np.asarray(out.depth_conf)[:, 0], z["out/depth_conf"][0], atol=TOL,
-                             rtol=0)
-  np.testing.assert_allclose(np.asarray(out.world_points)[:, 0], z["out/world_points"][0],
-                             atol=TOL, rtol=0)
-  np.testing.assert_allclose(np.asarray(out.world_points_conf)[:, 0],
-                             z["out/world_points_conf"][0], atol=TOL, rtol=0)
+  np.testing.assert_allclose(
+    np.asarray(out.depth)[:, 0], z["out/depth"][0, ..., 0], atol=TOL, rtol=0
+  )
+  np.testing.assert_allclose(
+    np.asarray(out.depth_conf)[:, 0], z["out/depth_conf"][0], atol=TOL, rtol=0
+  )
+  np.testing.assert_allclose(
+    np.asarray(out.world_points)[:, 0], z["out/world_points"][0], atol=TOL, rtol=0
+  )
+  np.testing.assert_allclose(
+    np.asarray(out.world_points_conf)[:, 0], z["out/world_points_conf"][0], atol=TOL, rtol=0
+  )
 
 
 def test_golden_is_sensitive_to_a_layout_error():

@@ -25,18 +25,21 @@ def test_align_corners_resize_matches_formula():
   rng = np.random.default_rng(0)
   x = rng.normal(size=(1, 3, 4, 2)).astype(np.float32)
   y = np.asarray(resize_bilinear_align_corners(jnp.asarray(x), (5, 7)))
+
   # Reference: src = i * (in-1)/(out-1), corners map exactly to corners.
   def ref_axis(n_in, n_out, i):
     s = i * (n_in - 1) / (n_out - 1)
     i0 = min(int(np.floor(s)), n_in - 1)
     return i0, min(i0 + 1, n_in - 1), s - i0
+
   ref = np.zeros((1, 5, 7, 2))
   for i in range(5):
     a0, a1, la = ref_axis(3, 5, i)
     for j in range(7):
       b0, b1, lb = ref_axis(4, 7, j)
-      ref[0, i, j] = ((1 - la) * ((1 - lb) * x[0, a0, b0] + lb * x[0, a0, b1])
-                      + la * ((1 - lb) * x[0, a1, b0] + lb * x[0, a1, b1]))
+      ref[0, i, j] = (1 - la) * ((1 - lb) * x[0, a0, b0] + lb * x[0, a0, b1]) + la * (
+        (1 - lb) * x[0, a1, b0] + lb * x[0, a1, b1]
+      )
   np.testing.assert_allclose(y, ref, atol=1e-6)
   np.testing.assert_allclose(y[0, [0, -1]][:, [0, -1]], x[0, [0, -1]][:, [0, -1]], atol=1e-6)
   # Differs from jax.image.resize (half-pixel centres): the reason it exists.
@@ -62,10 +65,12 @@ def test_rope_is_relative():
   rng = np.random.default_rng(1)
   q = jnp.asarray(rng.normal(size=(1, 16)).astype(np.float32))
   k = jnp.asarray(rng.normal(size=(1, 16)).astype(np.float32))
+
   def dot(pq, pk):
     a = apply_rope_2d(q, np.array([pq]), 100.0)
     b = apply_rope_2d(k, np.array([pk]), 100.0)
     return float(jnp.sum(a * b))
+
   assert dot((3, 5), (1, 2)) == pytest.approx(dot((7, 9), (5, 6)), rel=1e-5)
   assert dot((3, 5), (1, 2)) != pytest.approx(dot((3, 5), (2, 2)), rel=1e-3)
   # Position (0, 0) is the identity (special tokens).
@@ -89,7 +94,8 @@ def test_chunked_attention_equals_full():
   mask = jnp.asarray(rng.random((2, 1, 37, 37)) > 0.3)
   full = jax.jit(lambda q, k, v, m: dot_product_attention(q, k, v, mask=m))(q, k, v, mask)
   chunked = jax.jit(lambda q, k, v, m: dot_product_attention(q, k, v, mask=m, q_chunk=8))(
-      q, k, v, mask)
+    q, k, v, mask
+  )
   np.testing.assert_allclose(np.asarray(full), np.asarray(chunked), atol=1e-5)
   g1 = jax.jit(jax.grad(lambda q: jnp.sum(dot_product_attention(q, k, v) ** 2)))(q)
   g2 = jax.jit(jax.grad(lambda q: jnp.sum(dot_product_attention(q, k, v, q_chunk=8) ** 2)))(q)
@@ -98,8 +104,9 @@ def test_chunked_attention_equals_full():
   s = np.einsum("bhqd,bhkd->bhqk", q, k) / math.sqrt(8)
   p = np.exp(s - s.max(-1, keepdims=True))
   p /= p.sum(-1, keepdims=True)
-  np.testing.assert_allclose(np.asarray(dot_product_attention(q, k, v)),
-                             np.einsum("bhqk,bhkd->bhqd", p, v), atol=1e-5)
+  np.testing.assert_allclose(
+    np.asarray(dot_product_attention(q, k, v)), np.einsum("bhqk,bhkd->bhqd", p, v), atol=1e-5
+  )
 
 
 def test_conv_transpose_is_depth_to_space():
@@ -110,8 +117,9 @@ def test_conv_transpose_is_depth_to_space():
   W, b = np.asarray(m.weight[...]), np.asarray(m.bias[...])
   assert y.shape == (1, 4, 6, 2)
   # output (2y+i, 2x+j, o) = sum_c x[y,x,c] W[c,i,j,o] + b[o]
-  np.testing.assert_allclose(y[0, 2 * 1 + 1, 2 * 2 + 0], np.asarray(x)[0, 1, 2] @ W[:, 1, 0] + b,
-                             atol=1e-5)
+  np.testing.assert_allclose(
+    y[0, 2 * 1 + 1, 2 * 2 + 0], np.asarray(x)[0, 1, 2] @ W[:, 1, 0] + b, atol=1e-5
+  )
 
 
 def test_gelu_exact_and_layernorm_eps():
@@ -134,8 +142,9 @@ def test_lora_starts_as_identity_and_scales():
   np.testing.assert_allclose(np.asarray(lin(x)), np.asarray(base), atol=1e-6)
   lin.lora_b[...] = jnp.ones((2, 4))
   delta = np.asarray(lin(x) - base)
-  np.testing.assert_allclose(delta, 8.0 * np.asarray(x @ lin.lora_a[...] @ lin.lora_b[...]),
-                             atol=1e-4)   # scale α/r = 16/2
+  np.testing.assert_allclose(
+    delta, 8.0 * np.asarray(x @ lin.lora_a[...] @ lin.lora_b[...]), atol=1e-4
+  )  # scale α/r = 16/2
 
 
 def test_dpt_pos_embed_layout():
@@ -152,9 +161,10 @@ def test_aa_bicubic_matches_pil():
   renormalized taps), so PIL on float images is an independent reference for the DINO
   pos-embed resize: 37×37 -> 32×32 (448 px inputs) and an upsampling case."""
   from PIL import Image
+
   rng = np.random.default_rng(4)
   g = rng.normal(size=(37, 37)).astype(np.float32)
-  for (oh, ow) in [(32, 32), (40, 23)]:
+  for oh, ow in [(32, 32), (40, 23)]:
     ref = np.asarray(Image.fromarray(g, mode="F").resize((ow, oh), Image.BICUBIC))
     ours = np.asarray(resize_pos_embed(jnp.asarray(g)[..., None], oh, ow))[..., 0]
     np.testing.assert_allclose(ours, ref, atol=1e-5)
@@ -162,6 +172,8 @@ def test_aa_bicubic_matches_pil():
 
 def test_add_pos_embed_equals_table():
   from artsplat_jax.model.heads.dpt import add_pos_embed
+
   x = jnp.zeros((1, 3, 5, 8))
-  np.testing.assert_allclose(np.asarray(add_pos_embed(x, 70, 56))[0],
-                             dpt_pos_embed(3, 5, 8, img_w=70, img_h=56), atol=1e-7)
+  np.testing.assert_allclose(
+    np.asarray(add_pos_embed(x, 70, 56))[0], dpt_pos_embed(3, 5, 8, img_w=70, img_h=56), atol=1e-7
+  )

@@ -24,7 +24,7 @@ from artsplat_jax.model import (
 from artsplat_jax.model.weights import manifest_coverage
 
 FIX = Path(__file__).parent / "fixtures" / "model"
-FULL = ModelConfig.full(use_point_head=True)   # VGGT's point head too, so both manifests land
+FULL = ModelConfig.full(use_point_head=True)  # VGGT's point head too, so both manifests land
 
 
 def _manifest(name):
@@ -82,11 +82,14 @@ def test_manifests_together_leave_only_new_parts():
   assert missing == []
   _, shapes = abstract_init(FULL)
   new = [p for p in flat_params(shapes) if re.search(r"^(csa|joint_head)/|state_token|lora_", p)]
-  assert new   # ArtSplat's parts exist and are the only ones without a pretrained source
+  assert new  # ArtSplat's parts exist and are the only ones without a pretrained source
 
 
-@pytest.mark.parametrize("cfg", [ModelConfig.full(), ModelConfig.full(lora_dino=True),
-                                 ModelConfig.tiny(lora_rank=4)], ids=["full", "lora_dino", "tiny"])
+@pytest.mark.parametrize(
+  "cfg",
+  [ModelConfig.full(), ModelConfig.full(lora_dino=True), ModelConfig.tiny(lora_rank=4)],
+  ids=["full", "lora_dino", "tiny"],
+)
 def test_every_param_in_exactly_one_group(cfg):
   _, shapes = abstract_init(cfg)
   groups = param_groups(shapes, cfg)
@@ -97,8 +100,11 @@ def test_every_param_in_exactly_one_group(cfg):
     if re.search(r"/lora_[ab]$", path):
       assert g == "lora"
       # LoRA only on attention qkv/proj of the aggregator (DINO blocks behind the switch).
-      assert re.search(r"^aggregator/(frame_blocks|global_blocks|patch_embed/blocks)/\d+/attn/"
-                       r"(qkv|proj)/lora_[ab]$", path), path
+      assert re.search(
+        r"^aggregator/(frame_blocks|global_blocks|patch_embed/blocks)/\d+/attn/"
+        r"(qkv|proj)/lora_[ab]$",
+        path,
+      ), path
       if "patch_embed" in path:
         assert cfg.lora_dino
   lora_layers = {p.rsplit("/", 1)[0] for p in flat if p.endswith("lora_a")}
@@ -111,8 +117,9 @@ def test_every_param_in_exactly_one_group(cfg):
 def test_overlapping_or_missing_rule_raises():
   cfg = ModelConfig.tiny()
   _, shapes = abstract_init(cfg)
-  overlap = dataclasses.replace(cfg, group_rules=cfg.group_rules + (("extra", r"^camera_head/"),),
-                                trainable_groups=())
+  overlap = dataclasses.replace(
+    cfg, group_rules=cfg.group_rules + (("extra", r"^camera_head/"),), trainable_groups=()
+  )
   with pytest.raises(ValueError, match="matches groups"):
     param_groups(shapes, overlap)
   gap = dataclasses.replace(cfg, group_rules=cfg.group_rules[:-1], trainable_groups=())
@@ -139,5 +146,6 @@ def test_tiny_init_matches_abstract():
   b = {k: (v.shape, v.dtype) for k, v in flat_params(shapes).items()}
   assert a == b
   _, p1 = init(cfg, 1)
-  assert any(float(jnp.abs(x - y).max()) > 0 for x, y in
-             zip(jax.tree.leaves(params), jax.tree.leaves(p1)))
+  assert any(
+    float(jnp.abs(x - y).max()) > 0 for x, y in zip(jax.tree.leaves(params), jax.tree.leaves(p1))
+  )

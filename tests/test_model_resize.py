@@ -11,15 +11,22 @@ from artsplat_jax.model.conv import (
 )
 
 
-@pytest.mark.parametrize("shape,size", [((2, 5, 7, 3), (9, 13)), ((1, 8, 8, 4), (16, 16)),
-                                        ((2, 9, 4, 2), (4, 9)), ((1, 1, 6, 2), (3, 1)),
-                                        ((1, 6, 6, 2), (6, 11))])
+@pytest.mark.parametrize(
+  "shape,size",
+  [
+    ((2, 5, 7, 3), (9, 13)),
+    ((1, 8, 8, 4), (16, 16)),
+    ((2, 9, 4, 2), (4, 9)),
+    ((1, 1, 6, 2), (3, 1)),
+    ((1, 6, 6, 2), (6, 11)),
+  ],
+)
 def test_resize_matches_dense_twin(shape, size):
   rng = np.random.default_rng(sum(shape) + sum(size))
   x = jnp.asarray(rng.normal(size=shape).astype(np.float32))
   w = jnp.asarray(rng.normal(size=(shape[0],) + size + (shape[3],)).astype(np.float32))
   fast = jax.jit(lambda x: resize_bilinear_align_corners(x, size))
-  ref = lambda x: resize_bilinear_align_corners_reference(x, size)   # noqa: E731
+  ref = lambda x: resize_bilinear_align_corners_reference(x, size)  # noqa: E731
   np.testing.assert_allclose(np.asarray(fast(x)), np.asarray(ref(x)), rtol=1e-6, atol=1e-6)
   g = jax.jit(jax.grad(lambda x: jnp.sum(resize_bilinear_align_corners(x, size) * w)))(x)
   gr = jax.grad(lambda x: jnp.sum(ref(x) * w))(x)
@@ -35,6 +42,8 @@ def test_resize_bf16_and_vmap():
   xb = x[0].astype(jnp.bfloat16)
   ob = resize_bilinear_align_corners(xb, (7, 9))
   assert ob.dtype == jnp.bfloat16
-  np.testing.assert_allclose(np.asarray(ob, np.float32),
-                             np.asarray(resize_bilinear_align_corners_reference(xb, (7, 9)),
-                                        np.float32), atol=3e-2)
+  np.testing.assert_allclose(
+    np.asarray(ob, np.float32),
+    np.asarray(resize_bilinear_align_corners_reference(xb, (7, 9)), np.float32),
+    atol=3e-2,
+  )

@@ -29,7 +29,11 @@ def _write_safetensors(path, tensors):
   header, blobs, off = {}, [], 0
   for k, v in tensors.items():
     b = np.ascontiguousarray(v).tobytes()
-    header[k] = {"dtype": codes[v.dtype], "shape": list(v.shape), "data_offsets": [off, off + len(b)]}
+    header[k] = {
+      "dtype": codes[v.dtype],
+      "shape": list(v.shape),
+      "data_offsets": [off, off + len(b)],
+    }
     blobs.append(b)
     off += len(b)
   h = json.dumps(header).encode()
@@ -72,11 +76,13 @@ def test_anysplat_style_bf16_prefixed(tmp_path):
   np.testing.assert_array_equal(got, w.astype(ml_dtypes.bfloat16).astype(np.float32).T)
   # Conv [O, I, kh, kw] -> [kh, kw, I, O]; ConvTranspose [I, O, kh, kw] -> [I, kh, kw, O].
   c = sd["depth_head.scratch.layer1_rn.weight"]
-  np.testing.assert_array_equal(np.asarray(flat["depth_head/scratch/layer1_rn/weight"]),
-                                np.transpose(c, (2, 3, 1, 0)))
+  np.testing.assert_array_equal(
+    np.asarray(flat["depth_head/scratch/layer1_rn/weight"]), np.transpose(c, (2, 3, 1, 0))
+  )
   ct = sd["depth_head.resize_layers.0.weight"]
-  np.testing.assert_array_equal(np.asarray(flat["depth_head/resize_layers/0/weight"]),
-                                np.transpose(ct, (0, 2, 3, 1)))
+  np.testing.assert_array_equal(
+    np.asarray(flat["depth_head/resize_layers/0/weight"]), np.transpose(ct, (0, 2, 3, 1))
+  )
 
 
 def test_missing_and_shape_errors():
@@ -98,11 +104,22 @@ def test_orbax_round_trip_and_cli(tmp_path):
   ref, _ = convert_state_dict([read_state_dict(FIX)], CFG)
   a, b = flat_params(params), flat_params(ref)
   assert a.keys() == b.keys()
-  for k in a:   # converted tensors and the new parts' (seed-0) init both survive the round trip
+  for k in a:  # converted tensors and the new parts' (seed-0) init both survive the round trip
     np.testing.assert_array_equal(np.asarray(a[k]), np.asarray(b[k]))
   # A source lacking pretrained tensors is refused unless --allow-missing.
   sd = dict(read_state_dict(FIX))
   sd.pop("depth_head.norm.bias")
   np.savez(tmp_path / "partial.npz", **{"sd/" + k: v for k, v in sd.items()})
-  assert main(["--input", str(tmp_path / "partial.npz"), "--output", str(tmp_path / "c2"),
-               "--config", str(cfg_file)]) == 2
+  assert (
+    main(
+      [
+        "--input",
+        str(tmp_path / "partial.npz"),
+        "--output",
+        str(tmp_path / "c2"),
+        "--config",
+        str(cfg_file),
+      ]
+    )
+    == 2
+  )

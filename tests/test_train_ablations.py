@@ -22,11 +22,11 @@ class _Args:
 
 
 EXPECT = {  # variant -> (use_state_tokens, use_csa, joint_head_mode, rgb in stage 1)
-    "full": (True, True, "dual", False),
-    "no_csa": (True, False, "dual", False),
-    "no_state_token": (False, False, "dual", False),
-    "single_branch": (True, True, "single", False),
-    "single_stage": (True, True, "dual", True),
+  "full": (True, True, "dual", False),
+  "no_csa": (True, False, "dual", False),
+  "no_state_token": (False, False, "dual", False),
+  "single_branch": (True, True, "single", False),
+  "single_stage": (True, True, "dual", True),
 }
 
 
@@ -45,8 +45,9 @@ def test_probe_config_switches_off_only_its_part(variant):
   assert (m.embed_dim, m.depth, m.dpt_features) == (full.embed_dim, full.depth, full.dpt_features)
 
 
-@pytest.mark.parametrize("name", ["ablation_no_csa", "ablation_no_state_token",
-                                  "ablation_single_branch"])
+@pytest.mark.parametrize(
+  "name", ["ablation_no_csa", "ablation_no_state_token", "ablation_single_branch"]
+)
 def test_architecture_ablations_have_both_stages(name):
   mod = importlib.import_module(f"configs.{name}")
   s1, s2 = mod.get_config(), mod.get_config("stage2")
@@ -58,15 +59,21 @@ def test_architecture_ablations_have_both_stages(name):
 
 def test_single_stage_trains_as_long_as_both_stages():
   from configs import ablation_single_stage, tiny_stage1, tiny_stage2
+
   c = ablation_single_stage.get_config()
-  assert c.total_steps == tiny_stage1.get_config().total_steps + tiny_stage2.get_config().total_steps
+  assert (
+    c.total_steps == tiny_stage1.get_config().total_steps + tiny_stage2.get_config().total_steps
+  )
   assert c.optim.total_steps == c.total_steps and c.loss.weights.rgb == 1.0
 
 
 def test_table_reports_fit_and_heldout():
   abl = _probe()
-  r = dict(variant="full", fit={k: 1.0 for k, _, _ in abl.COLUMNS},
-           heldout={k: 2.0 for k, _, _ in abl.COLUMNS})
+  r = dict(
+    variant="full",
+    fit={k: 1.0 for k, _, _ in abl.COLUMNS},
+    heldout={k: 2.0 for k, _, _ in abl.COLUMNS},
+  )
   t = abl.table([r], ["full", "no_csa"])
   assert "| full |" in t and "no_csa" not in t and "1.000 / 2.000" in t
   r2 = dict(r, fit={k: 3.0 for k, _, _ in abl.COLUMNS})

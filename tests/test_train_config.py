@@ -10,8 +10,9 @@ from train_helpers import ROOT, smoke_config
 
 from artsplat_jax.train import loop
 
-CONFIGS = sorted(p.stem for p in (ROOT / "configs").glob("*.py")
-                 if p.stem not in ("__init__", "common"))
+CONFIGS = sorted(
+  p.stem for p in (ROOT / "configs").glob("*.py") if p.stem not in ("__init__", "common")
+)
 
 
 @pytest.mark.parametrize("name", CONFIGS)
@@ -22,16 +23,31 @@ def test_config_builds_model_config(name):
   mcfg = loop.model_config(c)
   assert c.data.height % mcfg.patch_size == 0
   assert c.optim.total_steps == c.total_steps
-  assert set(c.loss.weights.keys()) == {"pose", "depth", "joint", "consist", "smooth", "points",
-                                        "rgb"}
+  assert set(c.loss.weights.keys()) == {
+    "pose",
+    "depth",
+    "joint",
+    "consist",
+    "smooth",
+    "points",
+    "rgb",
+  }
 
 
 def test_paper_hyperparameters_in_full_configs():
   from configs import full_stage1, full_stage2
+
   c1, c2 = full_stage1.get_config(), full_stage2.get_config()
   o = c1.optim
   assert (o.lr, o.end_lr, o.warmup_steps, o.b1, o.b2, o.weight_decay, o.clip_norm) == (
-      1e-4, 1e-5, 1000, 0.9, 0.95, 0.05, 0.5)
+    1e-4,
+    1e-5,
+    1000,
+    0.9,
+    0.95,
+    0.05,
+    0.5,
+  )
   assert o.lr_mult["lora"] == 0.1
   w = c1.loss.weights
   assert (w.pose, w.depth, w.joint, w.consist, w.smooth, w.rgb) == (3, 3, 5, 0.5, 0.1, 0)
@@ -48,10 +64,19 @@ def test_paper_hyperparameters_in_full_configs():
 
 
 def test_misspelled_key_fails_at_the_command_line(tmp_path):
-  out = subprocess.run([sys.executable, str(ROOT / "train.py"),
-                        f"--config={ROOT / 'configs/smoke.py'}", f"--workdir={tmp_path}",
-                        "--config.optim.lrr=1.0"], capture_output=True, text=True, timeout=120,
-                       env={"JAX_PLATFORMS": "cpu", "PATH": "/usr/bin:/bin"})
+  out = subprocess.run(
+    [
+      sys.executable,
+      str(ROOT / "train.py"),
+      f"--config={ROOT / 'configs/smoke.py'}",
+      f"--workdir={tmp_path}",
+      "--config.optim.lrr=1.0",
+    ],
+    capture_output=True,
+    text=True,
+    timeout=120,
+    env={"JAX_PLATFORMS": "cpu", "PATH": "/usr/bin:/bin"},
+  )
   assert out.returncode != 0
   assert "lrr" in out.stderr
 
@@ -65,6 +90,7 @@ def test_missing_dataset_is_a_clear_error(tmp_path):
   c.data.kind = "synthetik"
   with pytest.raises(ValueError, match="synthetik"):
     from artsplat_jax.train import data as data_lib
+
     data_lib.make_iterator(c.data, "train", process_index=0, process_count=1)
 
 

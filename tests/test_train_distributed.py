@@ -21,8 +21,12 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def env(devices=1):
-  e = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=f"{ROOT}:{ROOT / 'tests'}",
-           XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}")
+  e = dict(
+    os.environ,
+    JAX_PLATFORMS="cpu",
+    PYTHONPATH=f"{ROOT}:{ROOT / 'tests'}",
+    XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}",
+  )
   return e
 
 
@@ -60,11 +64,17 @@ SHARDED_VS_SINGLE = textwrap.dedent("""
 
 
 def test_8_devices_match_single_device():
-  out = subprocess.run([sys.executable, "-c", SHARDED_VS_SINGLE], env=env(8), cwd=ROOT,
-                       capture_output=True, text=True, timeout=1500)
+  out = subprocess.run(
+    [sys.executable, "-c", SHARDED_VS_SINGLE],
+    env=env(8),
+    cwd=ROOT,
+    capture_output=True,
+    text=True,
+    timeout=1500,
+  )
   lines = [l for l in out.stdout.splitlines() if l.startswith("RESULT ")]
   assert out.returncode == 0 and lines, out.stderr[-3000:]
-  r = json.loads(lines[-1][len("RESULT "):])
+  r = json.loads(lines[-1][len("RESULT ") :])
   print(r)
   assert r["n_sharded"] > 0, "nothing was sharded over fsdp"
   # Relative to the parameters' norm (the issue's 1e-5) and, stricter, to the size of the two
@@ -76,17 +86,35 @@ def test_8_devices_match_single_device():
 
 
 def train_cmd(workdir, *extra):
-  return [sys.executable, str(ROOT / "train.py"), "--config=" + str(ROOT / "configs/smoke.py"),
-          f"--workdir={workdir}", "--config.train.async_checkpoint=False", *extra]
+  return [
+    sys.executable,
+    str(ROOT / "train.py"),
+    "--config=" + str(ROOT / "configs/smoke.py"),
+    f"--workdir={workdir}",
+    "--config.train.async_checkpoint=False",
+    *extra,
+  ]
 
 
 def test_two_processes_agree(tmp_path):
   port = free_port()
-  procs = [subprocess.Popen(train_cmd(tmp_path / "w", "--config.total_steps=3",
-                                      f"--coordinator_address=localhost:{port}",
-                                      "--num_processes=2", f"--process_id={i}"),
-                            env=env(1), cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True) for i in range(2)]
+  procs = [
+    subprocess.Popen(
+      train_cmd(
+        tmp_path / "w",
+        "--config.total_steps=3",
+        f"--coordinator_address=localhost:{port}",
+        "--num_processes=2",
+        f"--process_id={i}",
+      ),
+      env=env(1),
+      cwd=ROOT,
+      stdout=subprocess.PIPE,
+      stderr=subprocess.STDOUT,
+      text=True,
+    )
+    for i in range(2)
+  ]
   outs = []
   try:
     for p in procs:
@@ -116,10 +144,12 @@ def losses(workdir):
 def test_kill9_then_resume_is_exact(tmp_path):
   base = ["--config.total_steps=8", "--config.train.save_every=3"]
   a, b = tmp_path / "a", tmp_path / "b"
-  subprocess.run(train_cmd(a, *base), env=env(), cwd=ROOT, check=True, timeout=1500,
-                 capture_output=True)
-  p = subprocess.Popen(train_cmd(b, *base), env=env(), cwd=ROOT, stdout=subprocess.DEVNULL,
-                       stderr=subprocess.DEVNULL)
+  subprocess.run(
+    train_cmd(a, *base), env=env(), cwd=ROOT, check=True, timeout=1500, capture_output=True
+  )
+  p = subprocess.Popen(
+    train_cmd(b, *base), env=env(), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+  )
   try:
     deadline = time.time() + 1500
     while not (b / "checkpoints" / "3").is_dir() and time.time() < deadline:
@@ -132,8 +162,9 @@ def test_kill9_then_resume_is_exact(tmp_path):
       p.kill()
   first = losses(b)
   assert max(first) < 8, "the run finished before it was killed; nothing was tested"
-  subprocess.run(train_cmd(b, *base), env=env(), cwd=ROOT, check=True, timeout=1500,
-                 capture_output=True)
+  subprocess.run(
+    train_cmd(b, *base), env=env(), cwd=ROOT, check=True, timeout=1500, capture_output=True
+  )
   ref, got = losses(a), losses(b)
   for step in range(4, 9):
     assert got[step][-1] == ref[step][0], (step, got[step], ref[step])

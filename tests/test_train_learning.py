@@ -26,7 +26,7 @@ def procedural_config(steps):
   c.data.kind = "procedural"
   c.data.batch_size = 1
   c.data.views = 2
-  c.data.num_examples = 16            # a small fixed dataset, revisited
+  c.data.num_examples = 16  # a small fixed dataset, revisited
   c.data.num_threads = 1
   c.total_steps = steps
   c.optim.warmup_steps = 20
@@ -53,7 +53,7 @@ def run(c, n, lpips_params=None, fixed=0):
 def test_stage1_loss_falls():
   n, k = 200, 20
   c = procedural_config(n)
-  c.model.overrides = dict(img_size=56)   # the tiny model itself (width 128, 4 layers) at 56²
+  c.model.overrides = dict(img_size=56)  # the tiny model itself (width 128, 4 layers) at 56²
   ms = run(c, n, fixed=4)
   assert all(m["update_ok"] == 1 for m in ms)
   for term, factor in (("total", 0.5), ("pose", 0.7), ("depth", 0.7), ("joint", 0.5)):
@@ -68,7 +68,7 @@ def test_stage2_steps_finite_gradients_through_rasterizer():
   c = procedural_config(4)
   c.optim.warmup_steps = 1
   c.loss.weights.rgb = 1.0
-  c.loss.rgb.lpips_weight = 0.0       # LPIPS itself is tested in test_losses_lpips.py
+  c.loss.rgb.lpips_weight = 0.0  # LPIPS itself is tested in test_losses_lpips.py
   ms = run(c, 3)
   for m in ms:
     assert m["update_ok"] == 1.0 and np.isfinite(m["rgb"]) and m["rgb"] > 0

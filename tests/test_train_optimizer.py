@@ -16,16 +16,19 @@ from artsplat_jax.train.optimizer import FROZEN, lr_schedule, make_optimizer, op
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 from configs.common import base_config  # noqa: E402
 
-GROUPS = dict(backbone=dict(w="aggregator", b="aggregator"), lora=dict(a="lora", b="lora"),
-              head=dict(w="joint"))
+GROUPS = dict(
+  backbone=dict(w="aggregator", b="aggregator"), lora=dict(a="lora", b="lora"), head=dict(w="joint")
+)
 KNOWN = ("aggregator", "lora", "joint", "camera")
 
 
 def params():
   k = jax.random.split(jax.random.PRNGKey(0), 5)
-  return dict(backbone=dict(w=jax.random.normal(k[0], (8, 8)), b=jax.random.normal(k[1], (8,))),
-              lora=dict(a=jax.random.normal(k[2], (8, 2)), b=jax.random.normal(k[3], (2, 8))),
-              head=dict(w=jax.random.normal(k[4], (8, 3))))
+  return dict(
+    backbone=dict(w=jax.random.normal(k[0], (8, 8)), b=jax.random.normal(k[1], (8,))),
+    lora=dict(a=jax.random.normal(k[2], (8, 2)), b=jax.random.normal(k[3], (2, 8))),
+    head=dict(w=jax.random.normal(k[4], (8, 3))),
+  )
 
 
 def optim_cfg(**kw):
@@ -85,7 +88,7 @@ def test_lora_lr_multiplier_and_clip_ignores_frozen():
   lbl = optimizer_labels(GROUPS, ("lora", "joint"), {"lora": 0.1}, KNOWN)
   tx = make_optimizer(optim_cfg(weight_decay=0.0, clip_norm=1e9), lbl)
   g = jax.tree.map(lambda x: jnp.full_like(x, 0.01), p0)
-  _, st = tx.update(g, tx.init(p0), p0)      # step 0 of the warm-up has lr 0
+  _, st = tx.update(g, tx.init(p0), p0)  # step 0 of the warm-up has lr 0
   upd, _ = tx.update(g, st, p0)
   # With constant gradients Adam's step is lr per element: the ratio of the two groups is the lr multiplier.
   ratio = np.asarray(upd["lora"]["a"]) / np.asarray(upd["head"]["w"]).mean()
@@ -122,9 +125,9 @@ def test_fsdp_spec_rule():
   P = jax.sharding.PartitionSpec
   assert sh.fsdp_spec((1024, 4096), m, min_size=16) == P(None, "fsdp")
   assert sh.fsdp_spec((4096, 1023), m, min_size=16) == P("fsdp", None)
-  assert sh.fsdp_spec((1023, 1021), m, min_size=16) == P()      # nothing divisible
-  assert sh.fsdp_spec((64,), m, min_size=1000) == P()            # too small
+  assert sh.fsdp_spec((1023, 1021), m, min_size=16) == P()  # nothing divisible
+  assert sh.fsdp_spec((64,), m, min_size=1000) == P()  # too small
   assert sh.fsdp_spec((), m) == P()
-  assert sh.fsdp_spec((4096, 4096), FakeMesh(8, 1)) == P()       # no fsdp axis
+  assert sh.fsdp_spec((4096, 4096), FakeMesh(8, 1)) == P()  # no fsdp axis
   with pytest.raises(ValueError, match="fsdp"):
     sh.make_mesh(data=-1, fsdp=3, devices=jax.devices()[:1] * 1)

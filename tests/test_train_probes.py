@@ -32,22 +32,33 @@ def test_modifications_change_only_their_part():
   assert (m.embed_dim, m.num_heads, m.depth, m.patch_embed) == (192, 6, 8, "dino")
   assert m.intermediate_layer_idx == (1, 3, 5, 7) and m.dino_num_heads == 6
   b2 = tiny_probe.get_config("batch2")
-  assert b2.data.batch_size * b2.train.eval_batches == base.data.batch_size * base.train.eval_batches
+  assert (
+    b2.data.batch_size * b2.train.eval_batches == base.data.batch_size * base.train.eval_batches
+  )
   with pytest.raises(ValueError, match="unknown modifications"):
     tiny_probe.get_config("points+pointz")
 
 
 def test_pose_first_points_probe_trains_the_point_head_not_the_joint_head():
-  c = smoke_config(**{"loss.weights.points": 3.0, "loss.weights.joint": 0.0,
-                      "loss.weights.consist": 0.0, "loss.weights.smooth": 0.0})
+  c = smoke_config(
+    **{
+      "loss.weights.points": 3.0,
+      "loss.weights.joint": 0.0,
+      "loss.weights.consist": 0.0,
+      "loss.weights.smooth": 0.0,
+    }
+  )
   c.model.overrides["use_point_head"] = True
   mesh = sh.make_mesh(1, 1, devices=jax.devices()[:1])
   setup, state, ms = run_steps(c, mesh, 2)
   assert "points" in ms[0] and "joint" not in ms[0] and np.isfinite(ms[-1]["total"])
   groups = model_lib.param_groups(setup.initial_params, setup.model_cfg)
   moved = {}
-  for g, a, b in zip(jax.tree.leaves(groups), jax.tree.leaves(setup.initial_params),
-                     jax.tree.leaves(jax.device_get(state.params))):
+  for g, a, b in zip(
+    jax.tree.leaves(groups),
+    jax.tree.leaves(setup.initial_params),
+    jax.tree.leaves(jax.device_get(state.params)),
+  ):
     moved[g] = moved.get(g, False) or bool(np.any(a != b))
   assert moved["point"] and moved["camera"] and moved["depth"]
 
@@ -64,13 +75,15 @@ def test_probe_table_reads_curves(tmp_path, capsys):
   run = tmp_path / "p1"
   run.mkdir()
   recs = [dict(step=s, kind="train", time=100.0 + 2 * s, total=1.0) for s in range(5, 205, 5)]
-  recs.insert(10, dict(step=50, kind="train", time=5000.0, total=1.0))   # a resume: long gap
-  recs += [dict(step=100, kind="val", rot_err_deg=80.0, rot_err_identity_deg=100.0),
-           dict(step=200, kind="val", rot_err_deg=40.0, rot_err_identity_deg=100.0)]
+  recs.insert(10, dict(step=50, kind="train", time=5000.0, total=1.0))  # a resume: long gap
+  recs += [
+    dict(step=100, kind="val", rot_err_deg=80.0, rot_err_identity_deg=100.0),
+    dict(step=200, kind="val", rot_err_deg=40.0, rot_err_identity_deg=100.0),
+  ]
   (run / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in recs) + "\n{cut")
   rows = probes.read_run(run)
   assert [r["step"] for r in rows] == [100, 200]
-  assert rows[-1]["elapsed_s"] < 500          # the restart gap is not counted as training
+  assert rows[-1]["elapsed_s"] < 500  # the restart gap is not counted as training
   probes.main([str(run)])
   out = capsys.readouterr().out
   assert "| p1 | 200 |" in out and "40.0" in out and "100.0" in out

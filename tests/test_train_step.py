@@ -47,19 +47,26 @@ def test_nonfinite_batch_is_skipped_and_state_untouched():
   mesh = sh.make_mesh(1, 1, devices=jax.devices()[:1])
   from artsplat_jax.train import data as data_lib
   from artsplat_jax.train import loop
+
   setup = loop.build(c, mesh)
   it = data_lib.make_iterator(c.data, "train", process_index=0, process_count=1)
   good = next(it)
-  bad = dict(good, images=np.where(np.arange(good["images"].size).reshape(good["images"].shape)
-                                   % 97 == 0, np.nan, good["images"]).astype(np.float32))
+  bad = dict(
+    good,
+    images=np.where(
+      np.arange(good["images"].size).reshape(good["images"].shape) % 97 == 0, np.nan, good["images"]
+    ).astype(np.float32),
+  )
   put = lambda b: jax.tree.map(lambda x: jax.device_put(x, setup.batch_sharding), b)
   before = jax.device_get(setup.state)
   state, m = setup.step_fn(setup.state, put(bad), None)
   m = jax.device_get(m)
   assert m["update_ok"] == 0.0 and m["bad_streak"] == 1 and m["skipped"] == 1
   after = jax.device_get(state)
-  for a, b in zip(jax.tree.leaves((before.params, before.opt_state)),
-                  jax.tree.leaves((after.params, after.opt_state))):
+  for a, b in zip(
+    jax.tree.leaves((before.params, before.opt_state)),
+    jax.tree.leaves((after.params, after.opt_state)),
+  ):
     assert np.array_equal(np.asarray(a), np.asarray(b))
   assert int(after.step) == 1
   state, m = setup.step_fn(state, put(bad), None)
@@ -74,12 +81,19 @@ def test_compiled_step_reports_memory_and_donates():
   c = smoke_config()
   mesh = sh.make_mesh(1, 1, devices=jax.devices()[:1])
   from artsplat_jax.train import loop
+
   setup = loop.build(c, mesh, abstract_only=True)
-  batch = jax.eval_shape(lambda: jax.tree.map(
-      jnp.asarray, __import__("artsplat_jax.train.synthetic", fromlist=["x"]).SyntheticSource(
-          2, 2, 2, 56, 56)[0]))
-  batch = jax.tree.map(lambda x: jax.ShapeDtypeStruct((2,) + x.shape, x.dtype,
-                                                      sharding=setup.batch_sharding), batch)
+  batch = jax.eval_shape(
+    lambda: jax.tree.map(
+      jnp.asarray,
+      __import__("artsplat_jax.train.synthetic", fromlist=["x"]).SyntheticSource(2, 2, 2, 56, 56)[
+        0
+      ],
+    )
+  )
+  batch = jax.tree.map(
+    lambda x: jax.ShapeDtypeStruct((2,) + x.shape, x.dtype, sharding=setup.batch_sharding), batch
+  )
   _, info = loop.compile_step(setup, batch)
   assert info["argument_size_in_bytes"] > 0 and info["flops"] > 0
   # The state is donated: its buffers are aliased to the outputs.

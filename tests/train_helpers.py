@@ -32,6 +32,7 @@ def run_steps(config, mesh, n, *, start_batch=0):
 
   from artsplat_jax.train import data as data_lib
   from artsplat_jax.train import loop
+
   setup = loop.build(config, mesh)
   it = data_lib.make_iterator(config.data, "train", process_index=0, process_count=1)
   for _ in range(start_batch):

@@ -5,5 +5,12 @@ from artsplat_jax.data.assets import ArticulatedObject, AssetError, Joint, load_
 from artsplat_jax.data.procedural import CATEGORIES, generate_object
 from artsplat_jax.data.render import render_frame
 
-__all__ = ["AssetError", "ArticulatedObject", "Joint", "load_object", "CATEGORIES",
-           "generate_object", "render_frame"]
+__all__ = [
+  "AssetError",
+  "ArticulatedObject",
+  "Joint",
+  "load_object",
+  "CATEGORIES",
+  "generate_object",
+  "render_frame",
+]

@@ -29,53 +29,58 @@ __all__ = ["supersampled_intrinsics", "render_frame_aa", "render_views_aa"]
 
 
 def supersampled_intrinsics(K, k: int) -> np.ndarray:
-    """[3, 3] float64 intrinsics of the same camera at k x the resolution (rows 0, 1 times k)."""
-    K = np.asarray(K, np.float64).copy()
-    K[:2] *= float(k)
-    return K
+  """[3, 3] float64 intrinsics of the same camera at k x the resolution (rows 0, 1 times k)."""
+  K = np.asarray(K, np.float64).copy()
+  K[:2] *= float(k)
+  return K
 
 
 def _check_k(k) -> int:
-    if int(k) != k or int(k) < 1:
-        raise ValueError(f"antialias: supersampling factor must be a positive integer, got {k!r}")
-    return int(k)
+  if int(k) != k or int(k) < 1:
+    raise ValueError(f"antialias: supersampling factor must be a positive integer, got {k!r}")
+  return int(k)
 
 
 def render_frame_aa(obj_or_scene, s, extri, K, H: int, W: int, k: int = 3) -> dict:
-    """`render.render_frame` with k x k box-filtered rays per pixel.
+  """`render.render_frame` with k x k box-filtered rays per pixel.
 
-    Args: as `render.render_frame`, plus k (rays per pixel along each axis).
-    Returns:
-      dict(rgb [H, W, 3] float32 in [0, 1] (box filter of the sub-ray colours on white),
-      depth [H, W] float32, part [H, W] int32 (of the pixel-centre ray, see module docstring),
-      coverage [H, W] float32 in [0, 1] (fraction of sub-rays hitting the object)).
-    """
-    k = _check_k(k)
-    H, W = int(H), int(W)
-    scene = (obj_or_scene if isinstance(obj_or_scene, render.RenderScene)
-             else render.build_scene(obj_or_scene, s))
-    if k == 1:
-        out = render.render_frame(scene, None, extri, K, H, W)
-        out["coverage"] = (out["part"] >= 0).astype(np.float32)
-        return out
-    big = render.render_frame(scene, None, extri, supersampled_intrinsics(K, k), H * k, W * k)
-    rgb = big["rgb"].astype(np.float64).reshape(H, k, W, k, 3).mean(axis=(1, 3))
-    cov = (big["part"] >= 0).reshape(H, k, W, k).mean(axis=(1, 3))
-    if k % 2:
-        c = k // 2
-        depth = np.ascontiguousarray(big["depth"][c::k, c::k])
-        part = np.ascontiguousarray(big["part"][c::k, c::k])
-    else:
-        centre = render.render_frame(scene, None, extri, K, H, W)
-        depth, part = centre["depth"], centre["part"]
-    return dict(rgb=rgb.astype(np.float32), depth=depth, part=part,
-                coverage=cov.astype(np.float32))
+  Args: as `render.render_frame`, plus k (rays per pixel along each axis).
+  Returns:
+    dict(rgb [H, W, 3] float32 in [0, 1] (box filter of the sub-ray colours on white),
+    depth [H, W] float32, part [H, W] int32 (of the pixel-centre ray, see module docstring),
+    coverage [H, W] float32 in [0, 1] (fraction of sub-rays hitting the object)).
+  """
+  k = _check_k(k)
+  H, W = int(H), int(W)
+  scene = (
+    obj_or_scene
+    if isinstance(obj_or_scene, render.RenderScene)
+    else render.build_scene(obj_or_scene, s)
+  )
+  if k == 1:
+    out = render.render_frame(scene, None, extri, K, H, W)
+    out["coverage"] = (out["part"] >= 0).astype(np.float32)
+    return out
+  big = render.render_frame(scene, None, extri, supersampled_intrinsics(K, k), H * k, W * k)
+  rgb = big["rgb"].astype(np.float64).reshape(H, k, W, k, 3).mean(axis=(1, 3))
+  cov = (big["part"] >= 0).reshape(H, k, W, k).mean(axis=(1, 3))
+  if k % 2:
+    c = k // 2
+    depth = np.ascontiguousarray(big["depth"][c::k, c::k])
+    part = np.ascontiguousarray(big["part"][c::k, c::k])
+  else:
+    centre = render.render_frame(scene, None, extri, K, H, W)
+    depth, part = centre["depth"], centre["part"]
+  return dict(rgb=rgb.astype(np.float32), depth=depth, part=part, coverage=cov.astype(np.float32))
 
 
 def render_views_aa(obj_or_scene, s, extris, Ks, H, W, k: int = 3) -> dict:
-    """render_frame_aa over views: extris [V, 3, 4], Ks [V, 3, 3] (or [3, 3]) -> dict of [V, ...]."""
-    scene = (obj_or_scene if isinstance(obj_or_scene, render.RenderScene)
-             else render.build_scene(obj_or_scene, s))
-    Ks = np.broadcast_to(np.asarray(Ks), (len(extris), 3, 3))
-    outs = [render_frame_aa(scene, None, e, kk, H, W, k) for e, kk in zip(extris, Ks)]
-    return {key: np.stack([o[key] for o in outs]) for key in outs[0]}
+  """render_frame_aa over views: extris [V, 3, 4], Ks [V, 3, 3] (or [3, 3]) -> dict of [V, ...]."""
+  scene = (
+    obj_or_scene
+    if isinstance(obj_or_scene, render.RenderScene)
+    else render.build_scene(obj_or_scene, s)
+  )
+  Ks = np.broadcast_to(np.asarray(Ks), (len(extris), 3, 3))
+  outs = [render_frame_aa(scene, None, e, kk, H, W, k) for e, kk in zip(extris, Ks)]
+  return {key: np.stack([o[key] for o in outs]) for key in outs[0]}

@@ -47,6 +47,7 @@ class Joint:
   on the axis line. lower/upper: URDF limits (rad / length), lower < upper. child_link: the
   URDF link the joint moves (its part also holds the links fixed to it).
   """
+
   name: str
   type: int
   axis: np.ndarray
@@ -68,6 +69,7 @@ class Piece:
   vertices [n, 3] float64, faces [m, 3] int, uv [n, 2] or None, texture [h, w, 3] float32 in
   [0, 1] or None, color [3] float32 (used when there is no texture), face_colors [m, 3] or None.
   """
+
   part: int
   link: str
   file: str
@@ -100,8 +102,9 @@ class ArticulatedObject:
   def _check_s(self, s):
     s = np.zeros(len(self.joints)) if s is None else np.asarray(s, np.float64).reshape(-1)
     if s.shape[0] != len(self.joints):
-      raise ValueError(f"object {self.name}: expected {len(self.joints)} joint values, "
-                       f"got shape {np.shape(s)}")
+      raise ValueError(
+        f"object {self.name}: expected {len(self.joints)} joint values, got shape {np.shape(s)}"
+      )
     if not np.all(np.isfinite(s)):
       raise ValueError(f"object {self.name}: non-finite joint values {s}")
     return np.clip(s, 0.0, 1.0)
@@ -127,8 +130,11 @@ class ArticulatedObject:
       return self._tf_cache[key]
     self.urdf.update_cfg(self.cfg(s))
     base = self.urdf.base_link
-    tfs = {l: np.array(self.urdf.get_transform(l, base), np.float64)
-           for links in self.part_links for l in links}
+    tfs = {
+      l: np.array(self.urdf.get_transform(l, base), np.float64)
+      for links in self.part_links
+      for l in links
+    }
     if len(self._tf_cache) > 64:
       self._tf_cache.clear()
     self._tf_cache[key] = tfs
@@ -189,7 +195,7 @@ def _resolve_mesh_path(folder: Path, name: str, filename: str) -> Path:
   fn = filename
   for prefix in ("package://", "file://"):
     if fn.startswith(prefix):
-      fn = fn[len(prefix):]
+      fn = fn[len(prefix) :]
   p = (folder / fn).resolve()
   root = folder.resolve()
   if not p.is_relative_to(root):
@@ -216,7 +222,9 @@ def _parse_mtl_textures(obj_path: Path, folder: Path, name: str) -> dict:
   for m in mtls:
     mp = (obj_path.parent / m).resolve()
     if not mp.is_relative_to(folder.resolve()):
-      raise AssetError(f"object {name}: material file {m!r} of {obj_path.name} leaves the object folder")
+      raise AssetError(
+        f"object {name}: material file {m!r} of {obj_path.name} leaves the object folder"
+      )
     if not mp.is_file():
       continue  # trimesh falls back to a default material too; colour stays the default grey
     cur = None
@@ -229,7 +237,9 @@ def _parse_mtl_textures(obj_path: Path, folder: Path, name: str) -> dict:
       elif tok[0] == "map_Kd" and cur is not None:
         tex = (mp.parent / tok[-1]).resolve()
         if not tex.is_relative_to(folder.resolve()):
-          raise AssetError(f"object {name}: texture {tok[-1]!r} in {mp.name} leaves the object folder")
+          raise AssetError(
+            f"object {name}: texture {tok[-1]!r} in {mp.name} leaves the object folder"
+          )
         if not tex.is_file():
           raise AssetError(f"object {name}: missing texture {tok[-1]!r} named in {mp.name}")
         out[cur] = tex
@@ -293,8 +303,14 @@ def _unit(v, what):
   return v / n
 
 
-def load_object(folder, *, continuous_range=(-math.pi, math.pi), slider_plus="prismatic",
-                slider_plus_lock=0.0, load_meshes=True) -> ArticulatedObject:
+def load_object(
+  folder,
+  *,
+  continuous_range=(-math.pi, math.pi),
+  slider_plus="prismatic",
+  slider_plus_lock=0.0,
+  load_meshes=True,
+) -> ArticulatedObject:
   """Load a PartNet-Mobility-format object folder (mobility.urdf + textured_objs/).
 
   Args:
@@ -315,7 +331,9 @@ def load_object(folder, *, continuous_range=(-math.pi, math.pi), slider_plus="pr
   if not folder.is_dir():
     raise AssetError(f"object {name}: folder {folder} does not exist")
   if slider_plus not in ("prismatic", "revolute", "reject"):
-    raise ValueError(f"load_object: slider_plus must be prismatic|revolute|reject, got {slider_plus!r}")
+    raise ValueError(
+      f"load_object: slider_plus must be prismatic|revolute|reject, got {slider_plus!r}"
+    )
   lo_c, hi_c = map(float, continuous_range)
   if not lo_c < hi_c:
     raise ValueError(f"load_object: continuous_range must be increasing, got {continuous_range}")
@@ -325,8 +343,13 @@ def load_object(folder, *, continuous_range=(-math.pi, math.pi), slider_plus="pr
   except etree.XMLSyntaxError as e:
     raise AssetError(f"object {name}: cannot parse {urdf_path}: bad XML: {e}") from e
   try:
-    urdf = yourdfpy.URDF.load(str(urdf_path), load_meshes=False, build_scene_graph=True,
-                              build_collision_scene_graph=False, load_collision_meshes=False)
+    urdf = yourdfpy.URDF.load(
+      str(urdf_path),
+      load_meshes=False,
+      build_scene_graph=True,
+      build_collision_scene_graph=False,
+      load_collision_meshes=False,
+    )
   except Exception as e:  # lxml / yourdfpy validation errors
     raise AssetError(f"object {name}: cannot parse {urdf_path}: {type(e).__name__}: {e}") from e
   robot = urdf.robot
@@ -334,8 +357,10 @@ def load_object(folder, *, continuous_range=(-math.pi, math.pi), slider_plus="pr
   link_names = [l.name for l in robot.links]
   for j in robot.joints:
     if j.type not in ("fixed", "revolute", "continuous", "prismatic"):
-      raise AssetError(f"object {name} ({urdf_path.name}): joint {j.name} has unsupported type "
-                       f"{j.type!r}")
+      raise AssetError(
+        f"object {name} ({urdf_path.name}): joint {j.name} has unsupported type {j.type!r}"
+      )
+
   def limits(j):
     if j.type == "continuous":
       return lo_c, hi_c
@@ -343,7 +368,9 @@ def load_object(folder, *, continuous_range=(-math.pi, math.pi), slider_plus="pr
       raise AssetError(f"object {name} ({urdf_path.name}): joint {j.name} ({j.type}) has no limits")
     lo, hi = float(j.limit.lower), float(j.limit.upper)
     if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
-      raise AssetError(f"object {name} ({urdf_path.name}): joint {j.name} has bad limits [{lo}, {hi}]")
+      raise AssetError(
+        f"object {name} ({urdf_path.name}): joint {j.name} has bad limits [{lo}, {hi}]"
+      )
     return lo, hi
 
   def actuated_path(link):
@@ -362,7 +389,7 @@ def load_object(folder, *, continuous_range=(-math.pi, math.pi), slider_plus="pr
 
   # Resolve slider+ helpers and reject chains.
   locked: dict[str, float] = {}
-  part_joint: dict[str, object] = {}     # link -> the URDF joint that moves its part (or None)
+  part_joint: dict[str, object] = {}  # link -> the URDF joint that moves its part (or None)
   visual_links = {l.name for l in robot.links if l.visuals}
   for ln in link_names:
     path = actuated_path(ln)
@@ -370,8 +397,10 @@ def load_object(folder, *, continuous_range=(-math.pi, math.pi), slider_plus="pr
     if len(path) == 2 and _is_slider_plus(urdf, path, visual_links):
       pri, rot = path
       if slider_plus == "reject":
-        raise AssetError(f"object {name}: link {ln} is a slider+ (prismatic {pri.name} + "
-                         f"{rot.type} {rot.name}); rejected by slider_plus='reject'")
+        raise AssetError(
+          f"object {name}: link {ln} is a slider+ (prismatic {pri.name} + "
+          f"{rot.type} {rot.name}); rejected by slider_plus='reject'"
+        )
       if slider_plus == "prismatic":
         lo, hi = limits(rot)
         locked[rot.name] = float(np.clip(slider_plus_lock, lo, hi))
@@ -380,9 +409,11 @@ def load_object(folder, *, continuous_range=(-math.pi, math.pi), slider_plus="pr
         locked[pri.name] = limits(pri)[0]
         path = [rot]
     elif len(path) >= 2:
-      raise AssetError(f"object {name}: link {ln} is moved by a chain of joints "
-                       f"{[j.name for j in path]} (a joint whose parent moves); chains are not "
-                       f"supported")
+      raise AssetError(
+        f"object {name}: link {ln} is moved by a chain of joints "
+        f"{[j.name for j in path]} (a joint whose parent moves); chains are not "
+        f"supported"
+      )
     part_joint[ln] = path[0] if path else None
 
   # Joints: one per moving part, in URDF joint order (stable numbering).
@@ -397,12 +428,23 @@ def load_object(folder, *, continuous_range=(-math.pi, math.pi), slider_plus="pr
     lo, hi = limits(j)
     T_parent = np.array(urdf.get_transform(j.parent, base), np.float64)
     T = T_parent @ np.asarray(j.origin if j.origin is not None else np.eye(4), np.float64)
-    axis = _unit(T[:3, :3] @ _unit(j.axis if j.axis is not None else [1, 0, 0],
-                                   f"object {name} joint {j.name}"),
-                 f"object {name} joint {j.name}")
+    axis = _unit(
+      T[:3, :3]
+      @ _unit(j.axis if j.axis is not None else [1, 0, 0], f"object {name} joint {j.name}"),
+      f"object {name} joint {j.name}",
+    )
     jtype = PRISMATIC if j.type == "prismatic" else REVOLUTE
-    joints.append(Joint(name=j.name, type=jtype, axis=axis, pivot=T[:3, 3].copy(),
-                        lower=lo, upper=hi, child_link=j.child))
+    joints.append(
+      Joint(
+        name=j.name,
+        type=jtype,
+        axis=axis,
+        pivot=T[:3, 3].copy(),
+        lower=lo,
+        upper=hi,
+        child_link=j.child,
+      )
+    )
   part_of_joint = {j.name: k + 1 for k, j in enumerate(moving)}
   part_links = [[] for _ in range(len(joints) + 1)]
   for ln in link_names:
@@ -418,8 +460,10 @@ def load_object(folder, *, continuous_range=(-math.pi, math.pi), slider_plus="pr
       for vis in link.visuals:
         geom = vis.geometry
         if geom is None or geom.mesh is None:
-          raise AssetError(f"object {name}: link {link.name} visual {vis.name} is not a mesh "
-                           f"(primitives are not supported)")
+          raise AssetError(
+            f"object {name}: link {link.name} visual {vis.name} is not a mesh "
+            f"(primitives are not supported)"
+          )
         path = _resolve_mesh_path(folder, name, geom.mesh.filename)
         if path not in cache:
           cache[path] = (_load_mesh_file(path, name), _parse_mtl_textures(path, folder, name))
@@ -430,9 +474,19 @@ def load_object(folder, *, continuous_range=(-math.pi, math.pi), slider_plus="pr
         for g in geoms:
           uv, tex, color, fcol = _material_of(g, textures)
           v = (np.asarray(g.vertices, np.float64) * S) @ T[:3, :3].T + T[:3, 3]
-          pieces.append(Piece(part=part, link=link.name, file=str(path.relative_to(folder.resolve())),
-                              vertices=v, faces=np.asarray(g.faces, np.int64), uv=uv,
-                              texture=tex, color=color, face_colors=fcol))
+          pieces.append(
+            Piece(
+              part=part,
+              link=link.name,
+              file=str(path.relative_to(folder.resolve())),
+              vertices=v,
+              faces=np.asarray(g.faces, np.int64),
+              uv=uv,
+              texture=tex,
+              color=color,
+              face_colors=fcol,
+            )
+          )
     if not pieces:
       raise AssetError(f"object {name}: no visual meshes in {urdf_path.name}")
   return ArticulatedObject(folder, name, urdf, joints, part_links, pieces, locked)
@@ -446,8 +500,12 @@ def _is_slider_plus(urdf, path, visual_links) -> bool:
   if rot.parent != pri.child or pri.child in visual_links:
     return False
   base = urdf.base_link
-  Tp = np.array(urdf.get_transform(pri.parent, base)) @ np.asarray(pri.origin if pri.origin is not None else np.eye(4))
-  Tr = np.array(urdf.get_transform(rot.parent, base)) @ np.asarray(rot.origin if rot.origin is not None else np.eye(4))
+  Tp = np.array(urdf.get_transform(pri.parent, base)) @ np.asarray(
+    pri.origin if pri.origin is not None else np.eye(4)
+  )
+  Tr = np.array(urdf.get_transform(rot.parent, base)) @ np.asarray(
+    rot.origin if rot.origin is not None else np.eye(4)
+  )
   a = Tp[:3, :3] @ np.asarray(pri.axis, float)
   b = Tr[:3, :3] @ np.asarray(rot.axis, float)
   a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)

@@ -76,22 +76,40 @@ def plan_object(obj, layout: str, seed, *, num_states=16, num_views=48, fov_rang
     ext.append(cameras.look_at(e, a, d))
     dists.append(d)
   dist = float(np.mean(dists))
-  return dict(states=st, extrinsics=np.stack(ext), fov=fov, center=center, scale=scale,
-              radius=radius, distance=dist)
+  return dict(
+    states=st,
+    extrinsics=np.stack(ext),
+    fov=fov,
+    center=center,
+    scale=scale,
+    radius=radius,
+    distance=dist,
+  )
 
 
 def joint_meta(obj, plan) -> dict:
   """Joints and per-state values in the normalized frame (JSON-ready)."""
   c, sc = plan["center"], plan["scale"]
   types = [int(j.type) for j in obj.joints]
-  vals = np.stack([obj.joint_values(s) for s in plan["states"]]) if obj.joints else np.zeros((len(plan["states"]), 0))
+  vals = (
+    np.stack([obj.joint_values(s) for s in plan["states"]])
+    if obj.joints
+    else np.zeros((len(plan["states"]), 0))
+  )
   vals = vals * np.where(np.array(types) == 2, sc, 1.0)[None] if types else vals
-  return dict(joints=dict(names=[j.name for j in obj.joints], types=types,
-                          axes=[j.axis.tolist() for j in obj.joints],
-                          pivots=[((j.pivot - c) * sc).tolist() for j in obj.joints],
-                          lower=[j.lower for j in obj.joints], upper=[j.upper for j in obj.joints],
-                          child_links=[j.child_link for j in obj.joints]),
-              values=vals.tolist(), states=np.asarray(plan["states"]).tolist())
+  return dict(
+    joints=dict(
+      names=[j.name for j in obj.joints],
+      types=types,
+      axes=[j.axis.tolist() for j in obj.joints],
+      pivots=[((j.pivot - c) * sc).tolist() for j in obj.joints],
+      lower=[j.lower for j in obj.joints],
+      upper=[j.upper for j in obj.joints],
+      child_links=[j.child_link for j in obj.joints],
+    ),
+    values=vals.tolist(),
+    states=np.asarray(plan["states"]).tolist(),
+  )
 
 
 def build_object(job: dict) -> dict:
@@ -112,37 +130,62 @@ def build_object(job: dict) -> dict:
     if len(obj.joints) > job["max_joints"]:
       raise ValueError(f"object {name}: {len(obj.joints)} joints > max_joints {job['max_joints']}")
     H = W = job["size"]
-    plan = plan_object(obj, job["layout"], job["seed"], num_states=job["states"],
-                       num_views=job["views"])
+    plan = plan_object(
+      obj, job["layout"], job["seed"], num_states=job["states"], num_views=job["views"]
+    )
     K = cameras.intrinsics(H, W, plan["fov"])
     S, V = plan["extrinsics"].shape[:2]
-    meta = dict(split=job["split"], layout=job["layout"], source=job["source"],
-                category=job.get("category"), seed=job["seed"], object_dir=object_dir, height=H,
-                width=W, fov=plan["fov"], center=plan["center"].tolist(), scale=plan["scale"],
-                radius=plan["radius"], camera_distance=plan["distance"],
-                num_input_views=NUM_EVAL_INPUT if job["layout"] == EVAL else V,
-                locked_joints=obj.locked, supersample=job.get("supersample", 1),
-                **joint_meta(obj, plan))
+    meta = dict(
+      split=job["split"],
+      layout=job["layout"],
+      source=job["source"],
+      category=job.get("category"),
+      seed=job["seed"],
+      object_dir=object_dir,
+      height=H,
+      width=W,
+      fov=plan["fov"],
+      center=plan["center"].tolist(),
+      scale=plan["scale"],
+      radius=plan["radius"],
+      camera_distance=plan["distance"],
+      num_input_views=NUM_EVAL_INPUT if job["layout"] == EVAL else V,
+      locked_joints=obj.locked,
+      supersample=job.get("supersample", 1),
+      **joint_meta(obj, plan),
+    )
     w = store.ObjectWriter(root, name, meta, plan["extrinsics"], np.broadcast_to(K, (S, V, 3, 3)))
     for s in range(S):  # one scene (and BVH) per state
       scene = render.build_scene(obj, plan["states"][s], plan["center"], plan["scale"])
       if job.get("supersample", 1) > 1:  # k x k rays per pixel (depth/part: centre ray)
-        out = antialias.render_views_aa(scene, None, plan["extrinsics"][s], K, H, W,
-                                        job["supersample"])
+        out = antialias.render_views_aa(
+          scene, None, plan["extrinsics"][s], K, H, W, job["supersample"]
+        )
       else:  # all views of the state cast in one batch
         out = render.render_views(scene, None, plan["extrinsics"][s], K, H, W)
       w.add_views(s, out["rgb"], out["depth"], out["part"])
     w.close()
     return dict(name=name, ok=True, error=None, seconds=time.time() - t0)
   except Exception as e:  # one broken object must not stop the build
-    return dict(name=name, ok=False, error=f"{type(e).__name__}: {e}",
-                trace=traceback.format_exc(limit=4), seconds=time.time() - t0)
+    return dict(
+      name=name,
+      ok=False,
+      error=f"{type(e).__name__}: {e}",
+      trace=traceback.format_exc(limit=4),
+      seconds=time.time() - t0,
+    )
 
 
 def make_jobs(args) -> list[dict]:
   """The build's object list: procedural objects (balanced over categories) and PM folders."""
-  common = dict(root=str(args.out), size=args.size, states=args.states, views=args.views,
-                max_joints=args.max_joints, supersample=args.supersample)
+  common = dict(
+    root=str(args.out),
+    size=args.size,
+    states=args.states,
+    views=args.views,
+    max_joints=args.max_joints,
+    supersample=args.supersample,
+  )
   jobs = []
   cats = [c for c in (args.categories.split(",") if args.categories else CATEGORIES)]
   for c in cats:
@@ -154,8 +197,17 @@ def make_jobs(args) -> list[dict]:
       gi = offset + i  # global index: disjoint seeds across splits
       cat = cats[gi % len(cats)]
       seed = args.seed * 1_000_003 + gi
-      jobs.append(dict(common, name=f"proc_{cat}_{seed:07d}", split=split, source="procedural",
-                       category=cat, seed=seed, layout=EVAL if split == "test" else TRAIN))
+      jobs.append(
+        dict(
+          common,
+          name=f"proc_{cat}_{seed:07d}",
+          split=split,
+          source="procedural",
+          category=cat,
+          seed=seed,
+          layout=EVAL if split == "test" else TRAIN,
+        )
+      )
     offset += n
   if args.pm_root:
     pm = Path(args.pm_root)
@@ -163,25 +215,45 @@ def make_jobs(args) -> list[dict]:
     if not folders:
       raise ValueError(f"build: no */mobility.urdf under --pm-root {pm}")
     for f in folders:
-      u = int.from_bytes(hashlib.sha256(f"{args.seed}/{f.name}".encode()).digest()[:4], "little") / 2**32
-      split = "test" if u < args.pm_test_fraction else (
-          "val" if u < args.pm_test_fraction + args.pm_val_fraction else "train")
-      jobs.append(dict(common, name=f"pm_{f.name}", split=split, source="partnet_mobility",
-                       folder=str(f), category=None, seed=args.seed,
-                       layout=EVAL if split == "test" else TRAIN))
+      u = (
+        int.from_bytes(hashlib.sha256(f"{args.seed}/{f.name}".encode()).digest()[:4], "little")
+        / 2**32
+      )
+      split = (
+        "test"
+        if u < args.pm_test_fraction
+        else ("val" if u < args.pm_test_fraction + args.pm_val_fraction else "train")
+      )
+      jobs.append(
+        dict(
+          common,
+          name=f"pm_{f.name}",
+          split=split,
+          source="partnet_mobility",
+          folder=str(f),
+          category=None,
+          seed=args.seed,
+          layout=EVAL if split == "test" else TRAIN,
+        )
+      )
   return jobs
 
 
 def _write_manifest(root, jobs, args) -> dict:
   """manifest.json listing the complete objects of each split (in job order)."""
-  manifest = dict(version=store.VERSION, image_size=[args.size, args.size],
-                  splits={s: [] for s in ("train", "val", "test")}, objects={},
-                  config={k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()})
+  manifest = dict(
+    version=store.VERSION,
+    image_size=[args.size, args.size],
+    splits={s: [] for s in ("train", "val", "test")},
+    objects={},
+    config={k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+  )
   for j in jobs:
     if store.is_complete(root, j["name"]):
       manifest["splits"][j["split"]].append(j["name"])
-      manifest["objects"][j["name"]] = dict(split=j["split"], layout=j["layout"],
-                                            source=j["source"], category=j.get("category"))
+      manifest["objects"][j["name"]] = dict(
+        split=j["split"], layout=j["layout"], source=j["source"], category=j.get("category")
+      )
   store.write_manifest(root, manifest)
   return manifest
 
@@ -196,19 +268,28 @@ def parse_args(argv=None):
   p.add_argument("--pm-test-fraction", type=float, default=0.15)
   p.add_argument("--pm-val-fraction", type=float, default=0.05)
   p.add_argument("--categories", default=None, help="comma list (default: all)")
-  p.add_argument("--size", type=int, default=112, help="image height = width (a multiple of 14 for the model)")
+  p.add_argument(
+    "--size", type=int, default=112, help="image height = width (a multiple of 14 for the model)"
+  )
   p.add_argument("--states", type=int, default=16, help="states per train-layout object")
   p.add_argument("--views", type=int, default=48, help="views per state (<= 48)")
   p.add_argument("--max-joints", type=int, default=7)
   p.add_argument("--workers", type=int, default=max(1, mp.cpu_count()))
   p.add_argument("--seed", type=int, default=0)
   p.add_argument("--no-progress", action="store_true")
-  p.add_argument("--supersample", type=int, default=1,
-                 help="k: k x k box-filtered rays per pixel for rgb (antialiased GT); depth and "
-                      "part labels stay those of the pixel-centre ray (odd k)")
-  p.add_argument("--splits", default=None,
-                 help="comma list: build only these splits of the object list (names, seeds "
-                      "and cameras stay those of the full --train/--val/--test list)")
+  p.add_argument(
+    "--supersample",
+    type=int,
+    default=1,
+    help="k: k x k box-filtered rays per pixel for rgb (antialiased GT); depth and "
+    "part labels stay those of the pixel-centre ray (odd k)",
+  )
+  p.add_argument(
+    "--splits",
+    default=None,
+    help="comma list: build only these splits of the object list (names, seeds "
+    "and cameras stay those of the full --train/--val/--test list)",
+  )
   a = p.parse_args(argv)
   anc = a.out
   while not anc.exists() and anc != anc.parent:
@@ -218,8 +299,11 @@ def parse_args(argv=None):
   if a.size <= 0:
     p.error(f"--size must be positive, got {a.size}")
   if a.size % 14:
-    print(f"[build] warning: --size {a.size} is not a multiple of 14; the model's pipeline "
-          f"(assemble_example) will refuse these frames", file=sys.stderr)
+    print(
+      f"[build] warning: --size {a.size} is not a multiple of 14; the model's pipeline "
+      f"(assemble_example) will refuse these frames",
+      file=sys.stderr,
+    )
   if not 1 <= a.views <= 48:
     p.error(f"--views must be in [1, 48], got {a.views}")
   if a.states < 2:
@@ -240,14 +324,17 @@ def main(argv=None) -> int:
   todo = [j for j in jobs if not store.is_complete(root, j["name"])]
   # cheap eval-layout test objects first, then val, then train: a partial build is usable
   todo.sort(key=lambda j: {"test": 0, "val": 1}.get(j["split"], 2))
-  print(f"[build] {len(jobs)} objects, {len(jobs) - len(todo)} already done, {len(todo)} to build "
-        f"-> {root}", flush=True)
+  print(
+    f"[build] {len(jobs)} objects, {len(jobs) - len(todo)} already done, {len(todo)} to build "
+    f"-> {root}",
+    flush=True,
+  )
   errors = {}
   ep = root / "errors.json"
   if ep.is_file():
-    errors = {k: v for k, v in json.loads(ep.read_text()).items()
-              if k in {j["name"] for j in todo}}
+    errors = {k: v for k, v in json.loads(ep.read_text()).items() if k in {j["name"] for j in todo}}
   bar = tqdm(total=len(todo), disable=args.no_progress, desc="objects", unit="obj")
+
   def record(res):
     if res["ok"]:
       errors.pop(res["name"], None)
@@ -256,6 +343,7 @@ def main(argv=None) -> int:
       tqdm.write(f"[build] FAILED {res['name']}: {res['error']}")
     bar.update(1)
     bar.set_postfix(failed=len(errors))
+
   if args.workers <= 1:
     for j in todo:
       record(build_object(j))
@@ -269,8 +357,12 @@ def main(argv=None) -> int:
   bar.close()
   io_json.write(ep, errors)
   manifest = _write_manifest(root, jobs, args)
-  print("[build] done: " + ", ".join(f"{k} {len(v)}" for k, v in manifest["splits"].items())
-        + (f"; {len(errors)} failed (see {ep})" if errors else "; none failed"), flush=True)
+  print(
+    "[build] done: "
+    + ", ".join(f"{k} {len(v)}" for k, v in manifest["splits"].items())
+    + (f"; {len(errors)} failed (see {ep})" if errors else "; none failed"),
+    flush=True,
+  )
   return len(errors)
 
 

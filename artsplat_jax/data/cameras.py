@@ -45,8 +45,9 @@ def look_at(elev_deg, azim_deg, radius, target=(0.0, 0.0, 0.0)) -> np.ndarray:
   return np.concatenate([R, t[..., None]], -1).astype(np.float32)
 
 
-def stratified_angles(rng: np.random.Generator, n_elev: int, n_azim: int, elev_range,
-                      azim_range=(-180.0, 180.0)):
+def stratified_angles(
+  rng: np.random.Generator, n_elev: int, n_azim: int, elev_range, azim_range=(-180.0, 180.0)
+):
   """One jittered (elev, azim) per cell of an n_elev x n_azim grid. -> (elev [n], azim [n]) deg."""
   e0, e1 = elev_range
   a0, a1 = azim_range
@@ -85,8 +86,8 @@ def fit_distance(points, elev_deg, azim_deg, fov_deg: float, margin: float = 1.0
   `margin`. Cameras look at the origin with no roll. -> [V] distances."""
   pts = np.asarray(points, np.float64).reshape(-1, 3)
   ex = look_at(elev_deg, azim_deg, 1.0)
-  R = ex[:, :, :3].astype(np.float64)            # [V, 3, 3] rows: right, down, forward
-  c = np.einsum("vij,nj->vni", R, pts)           # camera-oriented coords, origin at the target
+  R = ex[:, :, :3].astype(np.float64)  # [V, 3, 3] rows: right, down, forward
+  c = np.einsum("vij,nj->vni", R, pts)  # camera-oriented coords, origin at the target
   lateral = np.maximum(np.abs(c[..., 0]), np.abs(c[..., 1]))
   tan = np.tan(np.deg2rad(fov_deg) / 2) / margin
   # a point at forward offset f is at depth (dist + f); it fits if lateral <= tan (dist + f)
@@ -111,7 +112,9 @@ def _camera_rays(K, height, width):
     if len(_RAY_CACHE) > 16:
       _RAY_CACHE.clear()
     j, i = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
-    dc = np.stack([(j - K[0, 2]) / K[0, 0], (i - K[1, 2]) / K[1, 1], np.ones_like(j)], -1).reshape(-1, 3)
+    dc = np.stack([(j - K[0, 2]) / K[0, 0], (i - K[1, 2]) / K[1, 1], np.ones_like(j)], -1).reshape(
+      -1, 3
+    )
     n = np.linalg.norm(dc, axis=-1)
     _RAY_CACHE[key] = (dc / n[:, None], 1.0 / n)
   return _RAY_CACHE[key]

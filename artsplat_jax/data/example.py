@@ -32,8 +32,11 @@ def _centre_K_for_vggt_unproject(K):
 
 def world_points(depth, extri, K):
   """Exact world points [..., H, W, 3] of pixel centres from z-depth [..., H, W] (0 -> 0)."""
-  pts = np.asarray(_unproject(np.asarray(depth, np.float32), np.asarray(extri, np.float32),
-                                            _centre_K_for_vggt_unproject(K)))
+  pts = np.asarray(
+    _unproject(
+      np.asarray(depth, np.float32), np.asarray(extri, np.float32), _centre_K_for_vggt_unproject(K)
+    )
+  )
   return np.where((np.asarray(depth) > 0)[..., None], pts, 0.0).astype(np.float32)
 
 
@@ -44,9 +47,22 @@ def _to_float_rgb(rgb):
   return rgb.astype(np.float32)
 
 
-def assemble_example(rgb, depth, part, extri, K, joint_types, axes, pivots, values, state_s, *,
-                     max_parts: int = jm.DEFAULT_MAX_PARTS, object_index: int = 0,
-                     targets: dict | None = None) -> dict:
+def assemble_example(
+  rgb,
+  depth,
+  part,
+  extri,
+  K,
+  joint_types,
+  axes,
+  pivots,
+  values,
+  state_s,
+  *,
+  max_parts: int = jm.DEFAULT_MAX_PARTS,
+  object_index: int = 0,
+  targets: dict | None = None,
+) -> dict:
   """One example dict (numpy).
 
   Args:
@@ -70,7 +86,8 @@ def assemble_example(rgb, depth, part, extri, K, joint_types, axes, pivots, valu
   N = S * V
   pts_w = world_points(depth, extri, K)
   ext_c, pts_c, rbar = _normalize(
-      extri.reshape(N, 3, 4), pts_w.reshape(N, H, W, 3), mask.reshape(N, H, W))
+    extri.reshape(N, 3, 4), pts_w.reshape(N, H, W, 3), mask.reshape(N, H, W)
+  )
   rbar = float(rbar)
   ext_c = np.asarray(ext_c, np.float32).reshape(S, V, 3, 4)
   pts_c = np.asarray(pts_c, np.float32).reshape(S, V, H, W, 3)
@@ -82,22 +99,40 @@ def assemble_example(rgb, depth, part, extri, K, joint_types, axes, pivots, valu
   s_pad = np.zeros((S, max_parts), np.float32)
   ss = np.asarray(state_s, np.float32).reshape(S, -1)
   s_pad[:, : ss.shape[1]] = ss
-  ex = dict(images=_to_float_rgb(rgb), depth=np.where(mask, depth / rbar, 0.0).astype(np.float32),
-            mask=mask, part=part, points=pts_c, extrinsics=ext_c, intrinsics=K, joint_map=jmap,
-            joint_type=jt, joint_axis=ja, joint_pivot=jp, joint_value=jv, part_valid=pv,
-            rbar=np.float32(rbar), state_s=s_pad, object_index=np.int32(object_index))
+  ex = dict(
+    images=_to_float_rgb(rgb),
+    depth=np.where(mask, depth / rbar, 0.0).astype(np.float32),
+    mask=mask,
+    part=part,
+    points=pts_c,
+    extrinsics=ext_c,
+    intrinsics=K,
+    joint_map=jmap,
+    joint_type=jt,
+    joint_axis=ja,
+    joint_pivot=jp,
+    joint_value=jv,
+    part_valid=pv,
+    rbar=np.float32(rbar),
+    state_s=s_pad,
+    object_index=np.int32(object_index),
+  )
   if targets is not None:
     te = np.asarray(targets["extri"], np.float32)
     T = te.shape[1]
-    tc = np.asarray(geometry.compose_extrinsics(te.reshape(S * T, 3, 4),
-                                                geometry.invert_extrinsics(e0)[None]))
+    tc = np.asarray(
+      geometry.compose_extrinsics(te.reshape(S * T, 3, 4), geometry.invert_extrinsics(e0)[None])
+    )
     tc = tc.reshape(S, T, 3, 4).copy()
     tc[..., :3, 3] /= rbar
     td = np.asarray(targets["depth"], np.float32)
-    ex.update(target_images=_to_float_rgb(targets["rgb"]), target_extrinsics=tc,
-              target_intrinsics=np.asarray(targets["K"], np.float32),
-              target_depth=np.where(td > 0, td / rbar, 0.0).astype(np.float32),
-              target_part=np.asarray(targets["part"]).astype(np.int32))
+    ex.update(
+      target_images=_to_float_rgb(targets["rgb"]),
+      target_extrinsics=tc,
+      target_intrinsics=np.asarray(targets["K"], np.float32),
+      target_depth=np.where(td > 0, td / rbar, 0.0).astype(np.float32),
+      target_part=np.asarray(targets["part"]).astype(np.int32),
+    )
   return ex
 
 

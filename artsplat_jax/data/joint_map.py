@@ -35,10 +35,10 @@ def joint_table(joint_types, axes, pivots, max_parts: int = DEFAULT_MAX_PARTS):
   p = np.zeros((K, 3), np.float32)
   v = np.zeros(K, bool)
   v[: J + 1] = True
-  t[1: J + 1] = jt
+  t[1 : J + 1] = jt
   if J:
-    a[1: J + 1] = np.asarray(axes, np.float32).reshape(J, 3)
-    p[1: J + 1] = np.asarray(pivots, np.float32).reshape(J, 3)
+    a[1 : J + 1] = np.asarray(axes, np.float32).reshape(J, 3)
+    p[1 : J + 1] = np.asarray(pivots, np.float32).reshape(J, 3)
   return t, a, p, v
 
 
@@ -62,9 +62,9 @@ def joint_value_table(values, joint_type, rbar, max_parts: int = DEFAULT_MAX_PAR
   v = np.asarray(values, np.float64)
   S, J = v.shape
   out = np.zeros((S, max_parts + 1), np.float32)
-  jt = np.asarray(joint_type)[1: J + 1]
+  jt = np.asarray(joint_type)[1 : J + 1]
   scale = np.where(jt == geometry.PRISMATIC, 1.0 / float(rbar), 1.0)
-  out[:, 1: J + 1] = v * scale[None]
+  out[:, 1 : J + 1] = v * scale[None]
   return out
 
 

@@ -43,6 +43,7 @@ class PipelineConfig:
   downsample: integer factor (stored source): frames at (H/f, W/f) through
     `resample.downsample_frames`, for a cheaper low-resolution stage.
   """
+
   root: str = ""
   split: str = "train"
   num_states: int = 2
@@ -60,9 +61,9 @@ class PipelineConfig:
   prefetch_buffer_size: int = 4
   drop_remainder: bool = True
   # curricula (stored source, training only; see `view_spread_deg` and `max_joints`)
-  view_curriculum: tuple | None = None   # (start_deg, ramp_steps): widen the views' spread
-  max_joints: int | None = None          # keep only objects with at most this many joints
-  downsample: int = 1                    # stored source: frames downsampled by this factor
+  view_curriculum: tuple | None = None  # (start_deg, ramp_steps): widen the views' spread
+  max_joints: int | None = None  # keep only objects with at most this many joints
+  downsample: int = 1  # stored source: frames downsampled by this factor
   # on-the-fly source only
   image_size: int = 112
   categories: tuple = CATEGORIES
@@ -85,7 +86,7 @@ def curriculum_views(extrinsics, states, num_views, spread_deg, rng):
   uniformly; every other view of every state is drawn (without replacement) among that state's
   views within the spread, topped up with the nearest ones where fewer qualify.
   """
-  fwd = np.asarray(extrinsics, np.float64)[..., 2, :3]        # optical axes, world [S, V, 3]
+  fwd = np.asarray(extrinsics, np.float64)[..., 2, :3]  # optical axes, world [S, V, 3]
   first = int(rng.integers(fwd.shape[1]))
   f0 = fwd[states[0], first]
   out = []
@@ -110,8 +111,17 @@ class SampleStoredExample(grain.transforms.RandomMap):
   the views follow `curriculum_views` at step position // batch_size.
   """
 
-  def __init__(self, root, names, num_states, num_views, max_parts, view_curriculum=None,
-               batch_size=1, downsample=1):
+  def __init__(
+    self,
+    root,
+    names,
+    num_states,
+    num_views,
+    max_parts,
+    view_curriculum=None,
+    batch_size=1,
+    downsample=1,
+  ):
     self.root = str(root)
     self.names = list(names)
     self.S, self.V, self.max_parts = num_states, num_views, max_parts
@@ -130,16 +140,19 @@ class SampleStoredExample(grain.transforms.RandomMap):
     position, index = element if self.view_curriculum is not None else (None, element)
     rec = self.record(int(index))
     if rec.num_states < self.S or rec.num_views < self.V:
-      raise ValueError(f"{rec.name}: has {rec.num_states} states x {rec.num_views} views, "
-                       f"cannot sample S={self.S}, V={self.V}")
+      raise ValueError(
+        f"{rec.name}: has {rec.num_states} states x {rec.num_views} views, "
+        f"cannot sample S={self.S}, V={self.V}"
+      )
     st = rng.choice(rec.num_states, self.S, replace=False)
     if self.view_curriculum is None:
       views = np.stack([rng.choice(rec.num_views, self.V, replace=False) for _ in st])
     else:
       spread = view_spread_deg(int(position) // self.batch_size, *self.view_curriculum)
       views = curriculum_views(rec.extrinsics, st, self.V, spread, rng)
-    return stored_example(rec, st, views, self.max_parts, object_index=int(index),
-                          downsample=self.downsample)
+    return stored_example(
+      rec, st, views, self.max_parts, object_index=int(index), downsample=self.downsample
+    )
 
   def __getstate__(self):
     d = dict(self.__dict__)
@@ -151,12 +164,20 @@ def _read(rec, states, views, downsample):
   f = rec.read_frames(states, views)
   if downsample != 1:
     f["rgb"], f["depth"], f["part"], f["intrinsics"] = resample.downsample_frames(
-        f["rgb"], f["depth"], f["part"], f["intrinsics"], downsample)
+      f["rgb"], f["depth"], f["part"], f["intrinsics"], downsample
+    )
   return f
 
 
-def stored_example(rec: store.ObjectRecord, states, views, max_parts=jm.DEFAULT_MAX_PARTS,
-                   object_index=0, targets=None, downsample: int = 1) -> dict:
+def stored_example(
+  rec: store.ObjectRecord,
+  states,
+  views,
+  max_parts=jm.DEFAULT_MAX_PARTS,
+  object_index=0,
+  targets=None,
+  downsample: int = 1,
+) -> dict:
   """Example from stored frames states [S] x views [S, V] (+ optional target views [S, T]),
   optionally downsampled by an integer factor (`resample.downsample_frames`)."""
   f = _read(rec, states, views, downsample)
@@ -164,16 +185,30 @@ def stored_example(rec: store.ObjectRecord, states, views, max_parts=jm.DEFAULT_
   tg = None
   if targets is not None:
     t = _read(rec, states, targets, downsample)
-    tg = dict(rgb=t["rgb"], depth=t["depth"], part=t["part"], extri=t["extrinsics"],
-              K=t["intrinsics"])
-  return assemble_example(f["rgb"], f["depth"], f["part"], f["extrinsics"], f["intrinsics"], types,
-                          axes, pivots, values[states], s[states], max_parts=max_parts,
-                          object_index=object_index, targets=tg)
+    tg = dict(
+      rgb=t["rgb"], depth=t["depth"], part=t["part"], extri=t["extrinsics"], K=t["intrinsics"]
+    )
+  return assemble_example(
+    f["rgb"],
+    f["depth"],
+    f["part"],
+    f["extrinsics"],
+    f["intrinsics"],
+    types,
+    axes,
+    pivots,
+    values[states],
+    s[states],
+    max_parts=max_parts,
+    object_index=object_index,
+    targets=tg,
+  )
 
 
 def _shard(cfg):
   if cfg.shard_index is None or cfg.shard_count is None:
     import jax
+
     return jax.process_index(), jax.process_count()
   if not 0 <= cfg.shard_index < cfg.shard_count:
     raise ValueError(f"PipelineConfig: shard_index {cfg.shard_index} not in [0, {cfg.shard_count})")
@@ -184,7 +219,9 @@ def _with_position(k, x):
   return k, x
 
 
-def _finish(ds: grain.MapDataset, cfg, transform, *, with_position: bool = False) -> grain.IterDataset:
+def _finish(
+  ds: grain.MapDataset, cfg, transform, *, with_position: bool = False
+) -> grain.IterDataset:
   i, n = _shard(cfg)
   ds = ds[i::n]
   if len(ds) == 0:
@@ -192,16 +229,20 @@ def _finish(ds: grain.MapDataset, cfg, transform, *, with_position: bool = False
   if cfg.shuffle:
     ds = ds.shuffle(seed=cfg.seed)
   ds = ds.repeat(cfg.num_epochs)
-  if with_position:      # (position in the stream, element): what a curriculum is a function of
+  if with_position:  # (position in the stream, element): what a curriculum is a function of
     ds = ds.map_with_index(_with_position)
   ds = ds.random_map(transform, seed=cfg.seed)
   if cfg.batch_size:
     ds = ds.batch(cfg.batch_size, drop_remainder=cfg.drop_remainder)
-  it = ds.to_iter_dataset(grain.ReadOptions(num_threads=cfg.read_threads,
-                                            prefetch_buffer_size=cfg.prefetch_buffer_size))
+  it = ds.to_iter_dataset(
+    grain.ReadOptions(num_threads=cfg.read_threads, prefetch_buffer_size=cfg.prefetch_buffer_size)
+  )
   if cfg.num_workers > 0:
-    it = it.mp_prefetch(grain.MultiprocessingOptions(
-        num_workers=cfg.num_workers, per_worker_buffer_size=cfg.per_worker_buffer_size))
+    it = it.mp_prefetch(
+      grain.MultiprocessingOptions(
+        num_workers=cfg.num_workers, per_worker_buffer_size=cfg.per_worker_buffer_size
+      )
+    )
   return it
 
 
@@ -212,8 +253,10 @@ def make_dataset(cfg: PipelineConfig) -> grain.IterDataset:
   (num_workers > 0) are spawned: call from under `if __name__ == "__main__":`.
   """
   if cfg.num_states < 1 or cfg.num_views < 1:
-    raise ValueError(f"PipelineConfig: num_states and num_views must be >= 1, got "
-                     f"{cfg.num_states}, {cfg.num_views}")
+    raise ValueError(
+      f"PipelineConfig: num_states and num_views must be >= 1, got "
+      f"{cfg.num_states}, {cfg.num_views}"
+    )
   man = store.read_manifest(cfg.root)
   if cfg.split not in man["splits"]:
     raise ValueError(f"make_dataset: split {cfg.split!r} not in {list(man['splits'])}")
@@ -223,15 +266,28 @@ def make_dataset(cfg: PipelineConfig) -> grain.IterDataset:
   if cfg.max_joints is not None:
     names = [n for n in names if num_joints(cfg.root, n) <= cfg.max_joints]
     if not names:
-      raise ValueError(f"make_dataset: no object of split {cfg.split!r} in {cfg.root} has at "
-                       f"most max_joints={cfg.max_joints} joints")
+      raise ValueError(
+        f"make_dataset: no object of split {cfg.split!r} in {cfg.root} has at "
+        f"most max_joints={cfg.max_joints} joints"
+      )
   if cfg.view_curriculum is not None and len(cfg.view_curriculum) != 2:
-    raise ValueError(f"PipelineConfig: view_curriculum must be (start_deg, ramp_steps), got "
-                     f"{cfg.view_curriculum!r}")
-  tf = SampleStoredExample(cfg.root, names, cfg.num_states, cfg.num_views, cfg.max_parts,
-                           cfg.view_curriculum, cfg.batch_size, cfg.downsample)
-  return _finish(grain.MapDataset.range(len(names)), cfg, tf,
-                 with_position=cfg.view_curriculum is not None)
+    raise ValueError(
+      f"PipelineConfig: view_curriculum must be (start_deg, ramp_steps), got "
+      f"{cfg.view_curriculum!r}"
+    )
+  tf = SampleStoredExample(
+    cfg.root,
+    names,
+    cfg.num_states,
+    cfg.num_views,
+    cfg.max_parts,
+    cfg.view_curriculum,
+    cfg.batch_size,
+    cfg.downsample,
+  )
+  return _finish(
+    grain.MapDataset.range(len(names)), cfg, tf, with_position=cfg.view_curriculum is not None
+  )
 
 
 def num_joints(root, name) -> int:
@@ -242,7 +298,10 @@ def num_joints(root, name) -> int:
 # ---------------------------------------------------------------------------------------------
 # Evaluation layout (held-out objects): 2 states x (4 input + 12 target) views.
 
-def load_eval_example(root, which, split: str = "test", max_parts: int = jm.DEFAULT_MAX_PARTS) -> dict:
+
+def load_eval_example(
+  root, which, split: str = "test", max_parts: int = jm.DEFAULT_MAX_PARTS
+) -> dict:
   """Eval example of held-out object `which` (index into the split or name).
 
   Inputs: `images` etc. [2, 4, ...]; targets: target_images [2, 12, H, W, 3],
@@ -262,10 +321,14 @@ def load_eval_example(root, which, split: str = "test", max_parts: int = jm.DEFA
   views = np.tile(np.arange(n_in), (S, 1))
   targets = np.tile(np.arange(n_in, V), (S, 1))
   ex = stored_example(rec, np.arange(S), views, max_parts, names.index(name), targets)
-  ex.update(object_dir=str(rec.object_dir()), object_name=name,
-            world_to_canonical=world_to_canonical(rec.extrinsics[0, 0], ex["rbar"]),
-            center=np.asarray(rec.meta["center"]), scale=float(rec.meta["scale"]),
-            eval_states=rec.joints()[4])
+  ex.update(
+    object_dir=str(rec.object_dir()),
+    object_name=name,
+    world_to_canonical=world_to_canonical(rec.extrinsics[0, 0], ex["rbar"]),
+    center=np.asarray(rec.meta["center"]),
+    scale=float(rec.meta["scale"]),
+    eval_states=rec.joints()[4],
+  )
   return ex
 
 
@@ -273,7 +336,9 @@ def gt_part_meshes(example: dict, state: int, **load_kwargs):
   """GT per-part meshes (list[trimesh], index 0 base) of an eval example at its state `state`,
   in the example's canonical normalized frame."""
   obj = load_object(example["object_dir"], **load_kwargs)
-  M = np.asarray(example["world_to_canonical"]) @ _normalization_matrix(example["center"], example["scale"])
+  M = np.asarray(example["world_to_canonical"]) @ _normalization_matrix(
+    example["center"], example["scale"]
+  )
   out = []
   for m in obj.meshes_at(example["eval_states"][state]):
     m = m.copy()
@@ -292,12 +357,19 @@ def _normalization_matrix(center, scale):
 # ---------------------------------------------------------------------------------------------
 # On-the-fly procedural source: unlimited objects, rendered inside the pipeline, no disk cache.
 
+
 class RenderProceduralExample(grain.transforms.RandomMap):
   """object index -> generate (category, seed) -> render S states x V views -> example."""
 
   def __init__(self, categories, size, num_states, num_views, max_parts, seed):
     self.categories = tuple(categories)
-    self.size, self.S, self.V, self.max_parts, self.seed = size, num_states, num_views, max_parts, seed
+    self.size, self.S, self.V, self.max_parts, self.seed = (
+      size,
+      num_states,
+      num_views,
+      max_parts,
+      seed,
+    )
 
   def random_map(self, index, rng: np.random.Generator):
     index = int(index)
@@ -326,21 +398,35 @@ class RenderProceduralExample(grain.transforms.RandomMap):
     j = meta["joints"]
     J = len(j["types"])
     vals = np.asarray(meta["values"], np.float64).reshape(-1, J)
-    return assemble_example(np.stack(fr["rgb"]), np.stack(fr["depth"]), np.stack(fr["part"]),
-                            np.stack(ext), np.broadcast_to(K, (self.S, self.V, 3, 3)),
-                            np.asarray(j["types"]), np.asarray(j["axes"]).reshape(J, 3),
-                            np.asarray(j["pivots"]).reshape(J, 3), vals[st],
-                            plan["states"][st], max_parts=self.max_parts, object_index=index)
+    return assemble_example(
+      np.stack(fr["rgb"]),
+      np.stack(fr["depth"]),
+      np.stack(fr["part"]),
+      np.stack(ext),
+      np.broadcast_to(K, (self.S, self.V, 3, 3)),
+      np.asarray(j["types"]),
+      np.asarray(j["axes"]).reshape(J, 3),
+      np.asarray(j["pivots"]).reshape(J, 3),
+      vals[st],
+      plan["states"][st],
+      max_parts=self.max_parts,
+      object_index=index,
+    )
 
 
 def make_procedural_dataset(cfg: PipelineConfig) -> grain.IterDataset:
   """Like `make_dataset`, but objects are generated and rendered on the fly (cfg.num_objects
   distinct objects, categories cycled, cfg.image_size square images; no disk cache)."""
   if cfg.image_size % 14:
-    raise ValueError(f"make_procedural_dataset: image_size must be a multiple of 14, got {cfg.image_size}")
+    raise ValueError(
+      f"make_procedural_dataset: image_size must be a multiple of 14, got {cfg.image_size}"
+    )
   if cfg.view_curriculum is not None or cfg.max_joints is not None or cfg.downsample != 1:
-    raise ValueError("make_procedural_dataset: view_curriculum / max_joints / downsample apply "
-                     "to stored datasets only (data.kind='store'; image_size sets the size here)")
-  tf = RenderProceduralExample(cfg.categories, cfg.image_size, cfg.num_states, cfg.num_views,
-                               cfg.max_parts, cfg.seed)
+    raise ValueError(
+      "make_procedural_dataset: view_curriculum / max_joints / downsample apply "
+      "to stored datasets only (data.kind='store'; image_size sets the size here)"
+    )
+  tf = RenderProceduralExample(
+    cfg.categories, cfg.image_size, cfg.num_states, cfg.num_views, cfg.max_parts, cfg.seed
+  )
   return _finish(grain.MapDataset.range(cfg.num_objects), cfg, tf)

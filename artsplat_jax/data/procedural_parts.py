@@ -24,6 +24,7 @@ TEX_SIZE = 96
 @dataclasses.dataclass
 class MeshPiece:
   """Triangles with per-vertex uv, object frame. vertices [n,3], faces [m,3], uv [n,2]."""
+
   vertices: np.ndarray
   faces: np.ndarray
   uv: np.ndarray
@@ -37,6 +38,7 @@ class PartSpec:
   joint: dict(type "revolute"|"prismatic", axis [3] unit, origin [3] point on the axis, lower,
   upper) in the object frame.
   """
+
   name: str
   pieces: list
   joint: dict | None = None
@@ -45,11 +47,26 @@ class PartSpec:
 def box(lo, hi, material, uv_scale=0.25):
   """Axis-aligned box [lo, hi] (each [3]) with 24 vertices and planar uv (1 uv unit = uv_scale)."""
   lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-  c = np.array([[lo[0], lo[1], lo[2]], [hi[0], lo[1], lo[2]], [hi[0], hi[1], lo[2]],
-                [lo[0], hi[1], lo[2]], [lo[0], lo[1], hi[2]], [hi[0], lo[1], hi[2]],
-                [hi[0], hi[1], hi[2]], [lo[0], hi[1], hi[2]]])
-  quads = [(0, 3, 2, 1, 2), (4, 5, 6, 7, 2), (0, 1, 5, 4, 1), (2, 3, 7, 6, 1), (1, 2, 6, 5, 0),
-           (3, 0, 4, 7, 0)]  # last entry: the axis the face is normal to
+  c = np.array(
+    [
+      [lo[0], lo[1], lo[2]],
+      [hi[0], lo[1], lo[2]],
+      [hi[0], hi[1], lo[2]],
+      [lo[0], hi[1], lo[2]],
+      [lo[0], lo[1], hi[2]],
+      [hi[0], lo[1], hi[2]],
+      [hi[0], hi[1], hi[2]],
+      [lo[0], hi[1], hi[2]],
+    ]
+  )
+  quads = [
+    (0, 3, 2, 1, 2),
+    (4, 5, 6, 7, 2),
+    (0, 1, 5, 4, 1),
+    (2, 3, 7, 6, 1),
+    (1, 2, 6, 5, 0),
+    (3, 0, 4, 7, 0),
+  ]  # last entry: the axis the face is normal to
   verts, uvs, faces = [], [], []
   for q in quads:
     idx, ax = q[:4], q[4]
@@ -75,8 +92,15 @@ def cylinder(p0, p1, radius, material, n=12, uv_scale=0.25):
   ang = np.linspace(0, 2 * np.pi, n + 1)
   ring = radius * (np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * w)  # [n+1, 3]
   side = np.concatenate([p0 + ring, p1 + ring])
-  side_uv = np.concatenate([np.stack([ang * radius, np.zeros_like(ang)], 1),
-                            np.stack([ang * radius, np.full_like(ang, L)], 1)]) / uv_scale
+  side_uv = (
+    np.concatenate(
+      [
+        np.stack([ang * radius, np.zeros_like(ang)], 1),
+        np.stack([ang * radius, np.full_like(ang, L)], 1),
+      ]
+    )
+    / uv_scale
+  )
   faces = []
   m = n + 1
   for i in range(n):
@@ -113,6 +137,7 @@ def hinge_axis(line_dir, hinge_point, panel_center, open_dir):
 # ---------------------------------------------------------------------------------------------
 # Procedural textures: every texture carries mid-frequency detail so views can be matched.
 
+
 def _value_noise(rng, size, cells):
   g = rng.random((cells + 1, cells + 1))
   x = np.linspace(0, cells, size, endpoint=False)
@@ -148,7 +173,7 @@ def make_texture(rng, base_rgb, kind=None, size=TEX_SIZE) -> np.ndarray:
     m = 0.8 + 0.5 * (n2 > 0.75) - 0.3 * (n2 < 0.2) + 0.2 * (n1 - 0.5)
   else:  # marble
     v = np.abs(np.sin(2 * np.pi * (3 * x + 4 * n1 + 2 * n2)))
-    m = 0.65 + 0.5 * v ** 0.5
+    m = 0.65 + 0.5 * v**0.5
   img = np.clip(base[None, None] * m[..., None], 0, 1)
   return (img * 255).astype(np.uint8)
 
@@ -172,6 +197,7 @@ def random_color(rng, palette=None):
 # ---------------------------------------------------------------------------------------------
 # Writer: PartNet-Mobility folder layout.
 
+
 def _write_obj(path: Path, pieces, mtl_name):
   lines = [f"mtllib {mtl_name}"]
   off = 1
@@ -180,14 +206,16 @@ def _write_obj(path: Path, pieces, mtl_name):
     lines.append(f"usemtl {p.material}")
     lines += [f"v {a:.7f} {b:.7f} {c:.7f}" for a, b, c in mesh_v]
     lines += [f"vt {a:.6f} {b:.6f}" for a, b in p.uv]
-    lines += [f"f {a + off}/{a + off} {b + off}/{b + off} {c + off}/{c + off}"
-              for a, b, c in p.faces]
+    lines += [
+      f"f {a + off}/{a + off} {b + off}/{b + off} {c + off}/{c + off}" for a, b, c in p.faces
+    ]
     off += len(p.vertices)
   path.write_text("\n".join(lines) + "\n")
 
 
-def write_object(out_dir, parts: list[PartSpec], materials: dict, *, category: str,
-                 seed: int) -> Path:
+def write_object(
+  out_dir, parts: list[PartSpec], materials: dict, *, category: str, seed: int
+) -> Path:
   """Write parts (part 0 = static body) as a PartNet-Mobility-style folder; returns the folder.
 
   materials: {name: (texture uint8 [h, w, 3])}. One OBJ per part (original-k.obj, with its .mtl),
@@ -200,8 +228,11 @@ def write_object(out_dir, parts: list[PartSpec], materials: dict, *, category: s
   for mname, tex in materials.items():
     Image.fromarray(tex).save(out / "images" / f"{mname}.png", compress_level=1)
   body_link = f"link_{len(parts) - 1}"
-  urdf = ['<?xml version="1.0" ?>', f'<robot name="procedural_{category}_{seed}">',
-          '\t<link name="base"/>']
+  urdf = [
+    '<?xml version="1.0" ?>',
+    f'<robot name="procedural_{category}_{seed}">',
+    '\t<link name="base"/>',
+  ]
   joints_xml = []
   v2 = []
   all_v = []
@@ -210,8 +241,16 @@ def write_object(out_dir, parts: list[PartSpec], materials: dict, *, category: s
     used = sorted({p.material for p in part.pieces})
     mtl = []
     for mname in used:
-      mtl += [f"newmtl {mname}", "Ka 1 1 1", "Kd 1 1 1", "Ks 0 0 0", "d 1", "illum 1",
-              f"map_Kd ../images/{mname}.png", ""]
+      mtl += [
+        f"newmtl {mname}",
+        "Ka 1 1 1",
+        "Kd 1 1 1",
+        "Ks 0 0 0",
+        "d 1",
+        "illum 1",
+        f"map_Kd ../images/{mname}.png",
+        "",
+      ]
     (out / "textured_objs" / f"{obj_name}.mtl").write_text("\n".join(mtl))
     _write_obj(out / "textured_objs" / f"{obj_name}.obj", part.pieces, f"{obj_name}.mtl")
     all_v.append(np.concatenate([p.vertices for p in part.pieces]))
@@ -223,10 +262,14 @@ def write_object(out_dir, parts: list[PartSpec], materials: dict, *, category: s
       o_mesh = R_BASE.T @ np.asarray(part.joint["origin"], float)
       vis_xyz = -o_mesh
     vx = " ".join(f"{x:.9g}" for x in vis_xyz)
-    geom = (f'\t\t\t<origin xyz="{vx}"/>\n\t\t\t<geometry>\n\t\t\t\t<mesh filename='
-            f'"textured_objs/{obj_name}.obj"/>\n\t\t\t</geometry>')
-    urdf.append(f'\t<link name="{link}">\n\t\t<visual name="{part.name}-{k}">\n{geom}\n'
-                f'\t\t</visual>\n\t</link>')
+    geom = (
+      f'\t\t\t<origin xyz="{vx}"/>\n\t\t\t<geometry>\n\t\t\t\t<mesh filename='
+      f'"textured_objs/{obj_name}.obj"/>\n\t\t\t</geometry>'
+    )
+    urdf.append(
+      f'\t<link name="{link}">\n\t\t<visual name="{part.name}-{k}">\n{geom}\n'
+      f"\t\t</visual>\n\t</link>"
+    )
     if part.joint is not None:
       j = part.joint
       o_mesh = R_BASE.T @ np.asarray(j["origin"], float)
@@ -234,28 +277,52 @@ def write_object(out_dir, parts: list[PartSpec], materials: dict, *, category: s
       ox = " ".join(f"{x:.9g}" for x in o_mesh)
       ax = " ".join(f"{x:.9g}" for x in a_mesh)
       joints_xml.append(
-          f'\t<joint name="joint_{k - 1}" type="{j["type"]}">\n\t\t<origin xyz="{ox}"/>\n'
-          f'\t\t<axis xyz="{ax}"/>\n\t\t<child link="{link}"/>\n\t\t<parent link="{body_link}"/>\n'
-          f'\t\t<limit lower="{j["lower"]:.9g}" upper="{j["upper"]:.9g}"/>\n\t</joint>')
-      v2.append({"id": k - 1, "parent": len(parts) - 1, "name": part.name,
-                 "joint": "hinge" if j["type"] == "revolute" else "slider",
-                 "jointData": {"axis": {"origin": o_mesh.tolist(), "direction": a_mesh.tolist()},
-                               "limit": {"a": j["lower"], "b": j["upper"], "noLimit": False}}})
-  v2.append({"id": len(parts) - 1, "parent": -1, "name": parts[0].name, "joint": "free",
-             "jointData": {}})
-  joints_xml.append(f'\t<joint name="joint_{len(parts) - 1}" type="fixed">\n'
-                    f'\t\t<origin rpy="{_BASE_RPY}" xyz="0 0 0"/>\n\t\t<child link="{body_link}"/>\n'
-                    f'\t\t<parent link="base"/>\n\t</joint>')
+        f'\t<joint name="joint_{k - 1}" type="{j["type"]}">\n\t\t<origin xyz="{ox}"/>\n'
+        f'\t\t<axis xyz="{ax}"/>\n\t\t<child link="{link}"/>\n\t\t<parent link="{body_link}"/>\n'
+        f'\t\t<limit lower="{j["lower"]:.9g}" upper="{j["upper"]:.9g}"/>\n\t</joint>'
+      )
+      v2.append(
+        {
+          "id": k - 1,
+          "parent": len(parts) - 1,
+          "name": part.name,
+          "joint": "hinge" if j["type"] == "revolute" else "slider",
+          "jointData": {
+            "axis": {"origin": o_mesh.tolist(), "direction": a_mesh.tolist()},
+            "limit": {"a": j["lower"], "b": j["upper"], "noLimit": False},
+          },
+        }
+      )
+  v2.append(
+    {"id": len(parts) - 1, "parent": -1, "name": parts[0].name, "joint": "free", "jointData": {}}
+  )
+  joints_xml.append(
+    f'\t<joint name="joint_{len(parts) - 1}" type="fixed">\n'
+    f'\t\t<origin rpy="{_BASE_RPY}" xyz="0 0 0"/>\n\t\t<child link="{body_link}"/>\n'
+    f'\t\t<parent link="base"/>\n\t</joint>'
+  )
   urdf += joints_xml + ["</robot>", ""]
   (out / "mobility.urdf").write_text("\n".join(urdf))
   (out / "mobility_v2.json").write_text(json.dumps(v2))
-  sem = [f"link_{k - 1} {'hinge' if p.joint['type'] == 'revolute' else 'slider'} {p.name}"
-         for k, p in enumerate(parts) if p.joint is not None]
+  sem = [
+    f"link_{k - 1} {'hinge' if p.joint['type'] == 'revolute' else 'slider'} {p.name}"
+    for k, p in enumerate(parts)
+    if p.joint is not None
+  ]
   sem.append(f"{body_link} free {parts[0].name}")
   (out / "semantics.txt").write_text("\n".join(sem) + "\n")
   mv = np.concatenate(all_v) @ R_BASE
-  (out / "bounding_box.json").write_text(json.dumps({"min": mv.min(0).tolist(),
-                                                     "max": mv.max(0).tolist()}))
-  (out / "meta.json").write_text(json.dumps({"model_cat": category, "anno_id": out.name,
-                                             "procedural_seed": int(seed), "version": "procedural"}))
+  (out / "bounding_box.json").write_text(
+    json.dumps({"min": mv.min(0).tolist(), "max": mv.max(0).tolist()})
+  )
+  (out / "meta.json").write_text(
+    json.dumps(
+      {
+        "model_cat": category,
+        "anno_id": out.name,
+        "procedural_seed": int(seed),
+        "version": "procedural",
+      }
+    )
+  )
   return out

@@ -53,6 +53,7 @@ class RenderScene:
   The embree scene, the culling boxes and the shading tables are derived from these arrays on
   first use and cached: treat a scene as read-only once rendered (build a new one instead).
   """
+
   tris: np.ndarray
   face_part: np.ndarray
   normals: np.ndarray
@@ -126,14 +127,24 @@ def build_scene(obj: ArticulatedObject, s, center=None, scale=None) -> RenderSce
   fuv = np.concatenate(fuv).astype(np.float32)
   uvb = np.stack([fuv[:, 0], fuv[:, 1] - fuv[:, 0], fuv[:, 2] - fuv[:, 0]], 1)
   lam = lambda n: (_AMBIENT + np.maximum(n @ _LIGHTS.T, 0.0) @ _LIGHT_W).astype(np.float32)
-  return RenderScene(tris=tris, face_part=np.concatenate(fpart), normals=nrm.astype(np.float32),
-                     face_uvb=uvb, lam_front=lam(nrm), lam_back=lam(-nrm),
-                     face_color=np.concatenate(fcol).astype(np.float32),
-                     face_tex=np.concatenate(ftex), face_uv=fuv,
-                     tex_pool=(np.concatenate(pool).astype(np.float32) if pool else np.ones((1, 3), np.float32)),
-                     tex_offset=np.asarray(offs, np.int64), tex_h=np.asarray(hs, np.int64),
-                     tex_w=np.asarray(ws, np.int64), s=np.asarray(s, np.float64),
-                     center=center, scale=float(scale))
+  return RenderScene(
+    tris=tris,
+    face_part=np.concatenate(fpart),
+    normals=nrm.astype(np.float32),
+    face_uvb=uvb,
+    lam_front=lam(nrm),
+    lam_back=lam(-nrm),
+    face_color=np.concatenate(fcol).astype(np.float32),
+    face_tex=np.concatenate(ftex),
+    face_uv=fuv,
+    tex_pool=(np.concatenate(pool).astype(np.float32) if pool else np.ones((1, 3), np.float32)),
+    tex_offset=np.asarray(offs, np.int64),
+    tex_h=np.asarray(hs, np.int64),
+    tex_w=np.asarray(ws, np.int64),
+    s=np.asarray(s, np.float64),
+    center=center,
+    scale=float(scale),
+  )
 
 
 def _shade_reference(scene: RenderScene, prim, u, v, dirs):
@@ -172,12 +183,19 @@ def _face_tables(scene: RenderScene) -> dict:
     h = scene.tex_h[tt] if has else one
     uvb = scene.face_uvb.astype(np.float32)
     tab = dict(
-        all_textured=bool(textured.all()), any_textured=bool(textured.any()), textured=textured,
-        uv=[np.ascontiguousarray(uvb[:, r, c]) for r in range(3) for c in range(2)],
-        tex_off=scene.tex_offset[tt] if has else 0 * one,
-        tex_w=w, tex_h=h, tex_wf=w.astype(np.float64), tex_hf=h.astype(np.float64),
-        lam=np.stack([scene.lam_front, scene.lam_back], 1).reshape(-1),  # [2F]: front, back
-        normals=np.ascontiguousarray(scene.normals), color=np.ascontiguousarray(scene.face_color))
+      all_textured=bool(textured.all()),
+      any_textured=bool(textured.any()),
+      textured=textured,
+      uv=[np.ascontiguousarray(uvb[:, r, c]) for r in range(3) for c in range(2)],
+      tex_off=scene.tex_offset[tt] if has else 0 * one,
+      tex_w=w,
+      tex_h=h,
+      tex_wf=w.astype(np.float64),
+      tex_hf=h.astype(np.float64),
+      lam=np.stack([scene.lam_front, scene.lam_back], 1).reshape(-1),  # [2F]: front, back
+      normals=np.ascontiguousarray(scene.normals),
+      color=np.ascontiguousarray(scene.face_color),
+    )
     scene.__dict__["_tables"] = tab
   return tab
 
@@ -302,8 +320,9 @@ def candidate_pixels(scene: RenderScene, extris, Ks, H: int, W: int) -> np.ndarr
   # union of the boxes: 2-D difference array per view, then prefix sums
   W1, HW1 = W + 1, (H + 1) * (W + 1)
   base = vv * HW1
-  idx = np.concatenate([base + i0 * W1 + j0, base + i0 * W1 + j1, base + i1 * W1 + j0,
-                        base + i1 * W1 + j1])
+  idx = np.concatenate(
+    [base + i0 * W1 + j0, base + i0 * W1 + j1, base + i1 * W1 + j0, base + i1 * W1 + j1]
+  )
   # int32 counts (a prefix sum counts the boxes over a pixel: at most B)
   wts = np.repeat(np.array([1, -1, -1, 1], np.int32), len(j0))
   d = np.zeros(V * HW1, np.int32)
@@ -331,7 +350,7 @@ def _render(scene: RenderScene, extris, Ks, H: int, W: int, cull: bool = True) -
   dirs, zsc, org = [], [], []
   for v in range(V):  # exactly the rays of cameras.pixel_rays, view by view
     origin, d, zscale = pixel_rays(extris[v], Ks[v], H, W)
-    loc = pix[cut[v]:cut[v + 1]] - v * n
+    loc = pix[cut[v] : cut[v + 1]] - v * n
     dirs.append(d.take(loc, axis=0))
     zsc.append(zscale.take(loc))
     org.append(np.broadcast_to(origin.astype(np.float32), (len(loc), 3)))

@@ -34,8 +34,9 @@ def downsample_frames(rgb, depth, part, intrinsics, factor: int):
   if f < 1 or H % f or W % f:
     raise ValueError(f"downsample_frames: factor {factor} must be >= 1 and divide {H}x{W}")
   if rgb.shape[:-1] != depth.shape or part.shape != depth.shape:
-    raise ValueError(f"downsample_frames: rgb {rgb.shape}, depth {depth.shape} and part "
-                     f"{part.shape} disagree")
+    raise ValueError(
+      f"downsample_frames: rgb {rgb.shape}, depth {depth.shape} and part {part.shape} disagree"
+    )
   K = np.asarray(intrinsics, np.float32).copy()
   if rgb.dtype == np.uint8:
     rgb = rgb.astype(np.float32) / 255.0
@@ -45,10 +46,10 @@ def downsample_frames(rgb, depth, part, intrinsics, factor: int):
   lead = depth.shape[:-2]
   h, w = H // f, W // f
 
-  def blocks(x):   # [..., H, W, *c] -> [..., h, w, f*f, *c]
-    c = x.shape[len(lead) + 2:]
+  def blocks(x):  # [..., H, W, *c] -> [..., h, w, f*f, *c]
+    c = x.shape[len(lead) + 2 :]
     x = x.reshape(lead + (h, f, w, f) + c)
-    x = np.moveaxis(x, len(lead) + 1, len(lead) + 2)          # [..., h, w, f, f, *c]
+    x = np.moveaxis(x, len(lead) + 1, len(lead) + 2)  # [..., h, w, f, f, *c]
     return x.reshape(lead + (h, w, f * f) + c)
 
   rgb_c = blocks(rgb).mean(axis=len(lead) + 2)

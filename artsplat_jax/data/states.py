@@ -9,8 +9,9 @@ def training_states(rng: np.random.Generator, num_joints: int, num_states: int =
   """Stratified jitter over [0, 1]: num_states bins, one value per bin, each joint with its own
   random permutation of the bins (decorrelated joints). -> [num_states, num_joints] float64."""
   if num_states < 1 or num_joints < 0:
-    raise ValueError(f"training_states: need num_states >= 1, num_joints >= 0, got "
-                     f"{num_states}, {num_joints}")
+    raise ValueError(
+      f"training_states: need num_states >= 1, num_joints >= 0, got {num_states}, {num_joints}"
+    )
   out = np.zeros((num_states, num_joints))
   for j in range(num_joints):
     perm = rng.permutation(num_states)

@@ -46,8 +46,14 @@ def _png_chunk(tag: bytes, data: bytes) -> bytes:
 
 def _png(raw, h: int, w: int) -> bytes:
   """PNG of filtered RGB8 rows raw [h, 1 + 3 w] (C-contiguous; first byte of a row = filter)."""
-  return b"".join([_PNG_SIG, _png_chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)),
-                   _png_chunk(b"IDAT", zlib.compress(raw.data, 1)), _png_chunk(b"IEND", b"")])
+  return b"".join(
+    [
+      _PNG_SIG,
+      _png_chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)),
+      _png_chunk(b"IDAT", zlib.compress(raw.data, 1)),
+      _png_chunk(b"IEND", b""),
+    ]
+  )
 
 
 def _raw_rows(rgb8) -> np.ndarray:
@@ -117,8 +123,11 @@ def encode_frame(rgb, depth, part) -> tuple[list[bytes], tuple[float, float]]:
   ([png, depth blob, part blob], (zmin, zmax))."""
   part = _check_part(part, "encode_frame")
   q, zr = quantize_depth(depth)
-  return [png_rgb8(to_uint8(rgb)), zlib.compress(q.tobytes(), 3),
-          zlib.compress(part.astype(np.int8).tobytes(), 3)], zr[0]
+  return [
+    png_rgb8(to_uint8(rgb)),
+    zlib.compress(q.tobytes(), 3),
+    zlib.compress(part.astype(np.int8).tobytes(), 3),
+  ], zr[0]
 
 
 def encode_frames(rgb, depth, part) -> list[tuple[list[bytes], tuple[float, float]]]:
@@ -129,8 +138,13 @@ def encode_frames(rgb, depth, part) -> list[tuple[list[bytes], tuple[float, floa
   V, H, W = rgb8.shape[:3]
   raw = _raw_rows(rgb8)
   q, zr = quantize_depth(depth)
-  return [([_png(raw[v], H, W), zlib.compress(q[v].tobytes(), 3), zlib.compress(part[v].tobytes(), 3)],
-           zr[v]) for v in range(V)]
+  return [
+    (
+      [_png(raw[v], H, W), zlib.compress(q[v].tobytes(), 3), zlib.compress(part[v].tobytes(), 3)],
+      zr[v],
+    )
+    for v in range(V)
+  ]
 
 
 def decode_frame(blobs, zrange, H, W) -> dict:
@@ -138,7 +152,9 @@ def decode_frame(blobs, zrange, H, W) -> dict:
   rgb = np.asarray(Image.open(io.BytesIO(blobs[0])).convert("RGB"))
   q = np.frombuffer(zlib.decompress(blobs[1]), np.uint16).reshape(H, W)
   zmin, zmax = float(zrange[0]), float(zrange[1])
-  depth = np.where(q > 0, zmin + (q.astype(np.float64) - 1) / _Q * (zmax - zmin), 0.0).astype(np.float32)
+  depth = np.where(q > 0, zmin + (q.astype(np.float64) - 1) / _Q * (zmax - zmin), 0.0).astype(
+    np.float32
+  )
   part = np.frombuffer(zlib.decompress(blobs[2]), np.int8).reshape(H, W).astype(np.int32)
   return dict(rgb=rgb, depth=depth, part=part)
 
@@ -182,10 +198,16 @@ class ObjectWriter:
     self.f.close()
     if (self.index < 0).any():
       missing = np.argwhere((self.index < 0).any(-1))[:5].tolist()
-      raise ValueError(f"ObjectWriter {self.final.name}: frames never written, e.g. (s, v) = {missing}")
+      raise ValueError(
+        f"ObjectWriter {self.final.name}: frames never written, e.g. (s, v) = {missing}"
+      )
     np.save(self.tmp / "index.npy", self.index)
-    np.savez(self.tmp / "cameras.npz", extrinsics=self.extrinsics, intrinsics=self.intrinsics,
-             depth_range=self.zrange)
+    np.savez(
+      self.tmp / "cameras.npz",
+      extrinsics=self.extrinsics,
+      intrinsics=self.intrinsics,
+      depth_range=self.zrange,
+    )
     (self.tmp / "meta.json").write_text(io_json.dumps(self.meta, indent=1))
     if self.final.exists():
       shutil.rmtree(self.final)
@@ -233,11 +255,13 @@ class ObjectRecord:
   def read_frame(self, s: int, v: int) -> dict:
     """dict(rgb uint8 [H, W, 3], depth float32 [H, W] world camera z, part int32 [H, W])."""
     if not (0 <= s < self.num_states and 0 <= v < self.num_views):
-      raise IndexError(f"{self.name}: frame (s={s}, v={v}) outside {self.num_states}x{self.num_views}")
+      raise IndexError(
+        f"{self.name}: frame (s={s}, v={v}) outside {self.num_states}x{self.num_views}"
+      )
     ix = self.index[s, v]
     lo, hi = int(ix[0]), int(ix[4] + ix[5])
     raw = self._pread(lo, hi - lo)
-    blobs = [raw[int(ix[2 * k]) - lo: int(ix[2 * k]) - lo + int(ix[2 * k + 1])] for k in range(3)]
+    blobs = [raw[int(ix[2 * k]) - lo : int(ix[2 * k]) - lo + int(ix[2 * k + 1])] for k in range(3)]
     return decode_frame(blobs, self.depth_range[s, v], self.H, self.W)
 
   def read_frames(self, states, views) -> dict:
@@ -255,10 +279,13 @@ class ObjectRecord:
     """(types [J] int32, axes [J, 3], pivots [J, 3] world, values [S, J] world units, s [S, J])."""
     j = self.meta["joints"]
     J = len(j["types"])
-    return (np.asarray(j["types"], np.int32).reshape(J), np.asarray(j["axes"], np.float64).reshape(J, 3),
-            np.asarray(j["pivots"], np.float64).reshape(J, 3),
-            np.asarray(self.meta["values"], np.float64).reshape(-1, J),
-            np.asarray(self.meta["states"], np.float64).reshape(-1, J))
+    return (
+      np.asarray(j["types"], np.int32).reshape(J),
+      np.asarray(j["axes"], np.float64).reshape(J, 3),
+      np.asarray(j["pivots"], np.float64).reshape(J, 3),
+      np.asarray(self.meta["values"], np.float64).reshape(-1, J),
+      np.asarray(self.meta["states"], np.float64).reshape(-1, J),
+    )
 
   def object_dir(self, root=None) -> Path:
     """The object's source folder (URDF + meshes, for GT meshes); relative paths are under root."""

@@ -19,76 +19,81 @@ from artsplat_jax.eval.metrics import axis_angle_deg, axis_position
 
 __all__ = ["JointSpec", "Matching", "match_parts", "UNMATCHED_ANG", "UNMATCHED_POS"]
 
-UNMATCHED_ANG = 90.0   # degrees: the worst possible sign-invariant axis angle
-UNMATCHED_POS = 1.0    # normalized units: the scale of the scene (mean object distance = 1)
+UNMATCHED_ANG = 90.0  # degrees: the worst possible sign-invariant axis angle
+UNMATCHED_POS = 1.0  # normalized units: the scale of the scene (mean object distance = 1)
 _FORBIDDEN = 1e6
 
 
 @dataclasses.dataclass(frozen=True)
 class JointSpec:
-    """A joint for matching: type (1 revolute / 2 prismatic), axis [3], pivot [3] (revolute),
-    optional values [S] (theta rad / d per observed state; NaN = unknown)."""
+  """A joint for matching: type (1 revolute / 2 prismatic), axis [3], pivot [3] (revolute),
+  optional values [S] (theta rad / d per observed state; NaN = unknown)."""
 
-    joint_type: int
-    axis: np.ndarray
-    pivot: np.ndarray
-    values: np.ndarray | None = None
+  joint_type: int
+  axis: np.ndarray
+  pivot: np.ndarray
+  values: np.ndarray | None = None
 
 
 @dataclasses.dataclass
 class Matching:
-    """pairs: list of (pred index, gt index); ang/pos: per GT part (penalties if unmatched);
-    unmatched_gt / unmatched_pred: indices; cost [P, G] used."""
+  """pairs: list of (pred index, gt index); ang/pos: per GT part (penalties if unmatched);
+  unmatched_gt / unmatched_pred: indices; cost [P, G] used."""
 
-    pairs: list
-    ang: np.ndarray
-    pos: np.ndarray
-    unmatched_gt: list
-    unmatched_pred: list
-    cost: np.ndarray
+  pairs: list
+  ang: np.ndarray
+  pos: np.ndarray
+  unmatched_gt: list
+  unmatched_pred: list
+  cost: np.ndarray
 
 
 def pair_errors(pred: JointSpec, gt: JointSpec) -> tuple[float, float]:
-    """(Ang deg, Pos) of one pair; Pos = 0 for prismatic GT joints (not scored)."""
-    ang = axis_angle_deg(pred.axis, gt.axis)
-    pos = axis_position(pred.pivot, pred.axis, gt.pivot, gt.axis) if gt.joint_type == 1 else 0.0
-    return ang, pos
+  """(Ang deg, Pos) of one pair; Pos = 0 for prismatic GT joints (not scored)."""
+  ang = axis_angle_deg(pred.axis, gt.axis)
+  pos = axis_position(pred.pivot, pred.axis, gt.pivot, gt.axis) if gt.joint_type == 1 else 0.0
+  return ang, pos
 
 
 def state_error(pred: JointSpec, gt: JointSpec) -> float:
-    """Mean |value difference| over states known on both sides (deg / 10 x normalized units)."""
-    if pred.values is None or gt.values is None:
-        return 0.0
-    a, b = np.asarray(pred.values, float), np.asarray(gt.values, float)
-    ok = np.isfinite(a) & np.isfinite(b)
-    if not ok.any():
-        return 0.0
-    d = np.abs(a[ok] - b[ok])
-    return float(np.mean(np.degrees(d) if gt.joint_type == 1 else 10.0 * d))
+  """Mean |value difference| over states known on both sides (deg / 10 x normalized units)."""
+  if pred.values is None or gt.values is None:
+    return 0.0
+  a, b = np.asarray(pred.values, float), np.asarray(gt.values, float)
+  ok = np.isfinite(a) & np.isfinite(b)
+  if not ok.any():
+    return 0.0
+  d = np.abs(a[ok] - b[ok])
+  return float(np.mean(np.degrees(d) if gt.joint_type == 1 else 10.0 * d))
 
 
 def match_parts(preds: list, gts: list) -> Matching:
-    """Match predicted joints to GT joints minimising sum(Ang + 10 Pos + state error)."""
-    p, g = len(preds), len(gts)
-    cost = np.full((p, g), _FORBIDDEN)
-    errs = {}
-    for i, a in enumerate(preds):
-        for j, b in enumerate(gts):
-            if a.joint_type != b.joint_type:
-                continue
-            ang, pos = pair_errors(a, b)
-            errs[i, j] = (ang, pos)
-            cost[i, j] = ang + 10.0 * pos + state_error(a, b)
-    pairs = []
-    if p and g:
-        rows, cols = linear_sum_assignment(cost)
-        pairs = [(int(r), int(c)) for r, c in zip(rows, cols) if cost[r, c] < _FORBIDDEN]
-    ang = np.full(g, UNMATCHED_ANG)
-    pos = np.array([UNMATCHED_POS if b.joint_type == 1 else 0.0 for b in gts])
-    for i, j in pairs:
-        ang[j], pos[j] = errs[i, j]
-    matched_g = {j for _, j in pairs}
-    matched_p = {i for i, _ in pairs}
-    return Matching(pairs=pairs, ang=ang, pos=pos,
-                    unmatched_gt=[j for j in range(g) if j not in matched_g],
-                    unmatched_pred=[i for i in range(p) if i not in matched_p], cost=cost)
+  """Match predicted joints to GT joints minimising sum(Ang + 10 Pos + state error)."""
+  p, g = len(preds), len(gts)
+  cost = np.full((p, g), _FORBIDDEN)
+  errs = {}
+  for i, a in enumerate(preds):
+    for j, b in enumerate(gts):
+      if a.joint_type != b.joint_type:
+        continue
+      ang, pos = pair_errors(a, b)
+      errs[i, j] = (ang, pos)
+      cost[i, j] = ang + 10.0 * pos + state_error(a, b)
+  pairs = []
+  if p and g:
+    rows, cols = linear_sum_assignment(cost)
+    pairs = [(int(r), int(c)) for r, c in zip(rows, cols) if cost[r, c] < _FORBIDDEN]
+  ang = np.full(g, UNMATCHED_ANG)
+  pos = np.array([UNMATCHED_POS if b.joint_type == 1 else 0.0 for b in gts])
+  for i, j in pairs:
+    ang[j], pos[j] = errs[i, j]
+  matched_g = {j for _, j in pairs}
+  matched_p = {i for i, _ in pairs}
+  return Matching(
+    pairs=pairs,
+    ang=ang,
+    pos=pos,
+    unmatched_gt=[j for j in range(g) if j not in matched_g],
+    unmatched_pred=[i for i in range(p) if i not in matched_p],
+    cost=cost,
+  )

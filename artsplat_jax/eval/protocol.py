@@ -35,173 +35,215 @@ from artsplat_jax.infer.reconstruction import Reconstruction
 from artsplat_jax.infer.rendering import render_gaussians
 from artsplat_jax.splat import EPS2D
 
-__all__ = ["EvalConfig", "gt_joints", "evaluate_reconstruction", "evaluate_split", "aggregate",
-           "METRICS"]
+__all__ = [
+  "EvalConfig",
+  "gt_joints",
+  "evaluate_reconstruction",
+  "evaluate_split",
+  "aggregate",
+  "METRICS",
+]
 
 METRICS = ("cd_w", "cd_s", "cd_m", "ang", "pos", "psnr", "psnr_seen", "ssim")
 
 
 @dataclasses.dataclass(frozen=True)
 class EvalConfig:
-    """meshing: "tsdf" (rendered depth fusion, the protocol) or "density" (no renders, faster).
-    tsdf_resolution: voxels along the longest side. n_points: surface samples per set.
-    geometry: compute the Chamfer distances at all. seed: sampling seed."""
+  """meshing: "tsdf" (rendered depth fusion, the protocol) or "density" (no renders, faster).
+  tsdf_resolution: voxels along the longest side. n_points: surface samples per set.
+  geometry: compute the Chamfer distances at all. seed: sampling seed."""
 
-    meshing: str = "tsdf"
-    tsdf_resolution: int = 64
-    n_points: int = 10000
-    geometry: bool = True
-    seed: int = 0
+  meshing: str = "tsdf"
+  tsdf_resolution: int = 64
+  n_points: int = 10000
+  geometry: bool = True
+  seed: int = 0
 
 
 def gt_joints(example: dict) -> list:
-    """GT movable joints [(part id k, JointSpec)] of an example (rows k >= 1 with part_valid)."""
-    out = []
-    for k in range(1, len(example["joint_type"])):
-        if bool(example["part_valid"][k]) and int(example["joint_type"][k]) in (1, 2):
-            vals = (np.asarray(example["joint_value"], float)[:, k]
-                    if "joint_value" in example else None)
-            out.append((k, JointSpec(int(example["joint_type"][k]),
-                                     np.asarray(example["joint_axis"][k], float),
-                                     np.asarray(example["joint_pivot"][k], float), vals)))
-    return out
+  """GT movable joints [(part id k, JointSpec)] of an example (rows k >= 1 with part_valid)."""
+  out = []
+  for k in range(1, len(example["joint_type"])):
+    if bool(example["part_valid"][k]) and int(example["joint_type"][k]) in (1, 2):
+      vals = np.asarray(example["joint_value"], float)[:, k] if "joint_value" in example else None
+      out.append(
+        (
+          k,
+          JointSpec(
+            int(example["joint_type"][k]),
+            np.asarray(example["joint_axis"][k], float),
+            np.asarray(example["joint_pivot"][k], float),
+            vals,
+          ),
+        )
+      )
+  return out
 
 
-def _part_points(recon: Reconstruction, g: dict, state: int, cams, cfg: EvalConfig,
-                 eps2d: float, rng) -> list:
-    """Surface samples [n, 3] per link (0 = base, k = part k) of the Gaussians g at `state`."""
-    ext, Ks = cams
-    out = []
-    for k in range(len(recon.parts) + 1):
-        sel = recon.part == k
-        if sel.sum() < 4:
-            out.append(np.zeros((0, 3)))
-            continue
-        gk = {key: v[sel] for key, v in g.items()}
-        if cfg.meshing == "tsdf":
-            r = render_gaussians(gk, ext, Ks, recon.height, recon.width, eps2d=eps2d)
-            depth = np.where(r["alpha"] > 0.5, r["depth"], 0.0)
-            lo, hi = gk["means"].min(0), gk["means"].max(0)
-            pad = 0.1 * (hi - lo) + 1e-3
-            mesh = tsdf_fusion(depth, ext, Ks, np.stack([lo - pad, hi + pad]),
-                               resolution=cfg.tsdf_resolution)
-        elif cfg.meshing == "density":
-            mesh = density_mesh(gk["means"], gk["scales"], gk["opacities"])
-        else:
-            raise ValueError(f"EvalConfig.meshing must be 'tsdf' or 'density', got "
-                             f"{cfg.meshing!r}")
-        pts = sample_surface(mesh, cfg.n_points, seed=int(rng.integers(1 << 30)))
-        if pts.shape[0] == 0:  # nothing fused (e.g. a sliver): fall back to the centres
-            pts = gk["means"]
-        out.append(pts)
-    return out
+def _part_points(
+  recon: Reconstruction, g: dict, state: int, cams, cfg: EvalConfig, eps2d: float, rng
+) -> list:
+  """Surface samples [n, 3] per link (0 = base, k = part k) of the Gaussians g at `state`."""
+  ext, Ks = cams
+  out = []
+  for k in range(len(recon.parts) + 1):
+    sel = recon.part == k
+    if sel.sum() < 4:
+      out.append(np.zeros((0, 3)))
+      continue
+    gk = {key: v[sel] for key, v in g.items()}
+    if cfg.meshing == "tsdf":
+      r = render_gaussians(gk, ext, Ks, recon.height, recon.width, eps2d=eps2d)
+      depth = np.where(r["alpha"] > 0.5, r["depth"], 0.0)
+      lo, hi = gk["means"].min(0), gk["means"].max(0)
+      pad = 0.1 * (hi - lo) + 1e-3
+      mesh = tsdf_fusion(
+        depth, ext, Ks, np.stack([lo - pad, hi + pad]), resolution=cfg.tsdf_resolution
+      )
+    elif cfg.meshing == "density":
+      mesh = density_mesh(gk["means"], gk["scales"], gk["opacities"])
+    else:
+      raise ValueError(f"EvalConfig.meshing must be 'tsdf' or 'density', got {cfg.meshing!r}")
+    pts = sample_surface(mesh, cfg.n_points, seed=int(rng.integers(1 << 30)))
+    if pts.shape[0] == 0:  # nothing fused (e.g. a sliver): fall back to the centres
+      pts = gk["means"]
+    out.append(pts)
+  return out
 
 
-def evaluate_reconstruction(recon: Reconstruction, example: dict,
-                            cfg: EvalConfig = EvalConfig(), eps2d: float = EPS2D,
-                            gt_meshes: Callable | None = None) -> dict:
-    """Metrics of one reconstruction against its eval example (see module docstring).
+def evaluate_reconstruction(
+  recon: Reconstruction,
+  example: dict,
+  cfg: EvalConfig = EvalConfig(),
+  eps2d: float = EPS2D,
+  gt_meshes: Callable | None = None,
+) -> dict:
+  """Metrics of one reconstruction against its eval example (see module docstring).
 
-    gt_meshes: state -> list[trimesh] per GT link in the canonical frame (default:
-      `data.pipeline.gt_part_meshes` when the example names its object folder).
-    """
-    rng = np.random.default_rng(cfg.seed)
-    gts = gt_joints(example)
-    preds = [JointSpec(p.joint_type, np.asarray(p.axis), np.asarray(p.pivot),
-                       np.asarray(p.values, float)) for p in recon.parts]
-    m = match_parts(preds, [j for _, j in gts])
-    rev = [i for i, (_, j) in enumerate(gts) if j.joint_type == 1]
-    res = dict(
-        n_gt=len(gts), n_pred=len(preds), count_ok=len(gts) == len(preds),
-        unmatched_gt=len(m.unmatched_gt), unmatched_pred=len(m.unmatched_pred),
-        ang=float(np.mean(m.ang)) if gts else float("nan"),
-        pos=float(np.mean(m.pos[rev])) if rev else float("nan"),
-        # Pos is defined for revolute GT joints only: None (JSON null) for the others, so it
-        # is not mistaken for a perfect 0.
-        ang_per_part=m.ang.tolist(),
-        pos_per_part=[float(m.pos[i]) if i in rev else None for i in range(len(gts))],
-        warnings=[p.warning for p in recon.parts if p.warning])
-    S = int(example["target_images"].shape[0])
-    ps, ss, pseen = [], [], []
-    cd = {"cd_s": [], "cd_m": [], "cd_w": []}
-    if gt_meshes is None and cfg.geometry and "object_dir" in example:
-        from artsplat_jax.data.pipeline import gt_part_meshes
+  gt_meshes: state -> list[trimesh] per GT link in the canonical frame (default:
+    `data.pipeline.gt_part_meshes` when the example names its object folder).
+  """
+  rng = np.random.default_rng(cfg.seed)
+  gts = gt_joints(example)
+  preds = [
+    JointSpec(p.joint_type, np.asarray(p.axis), np.asarray(p.pivot), np.asarray(p.values, float))
+    for p in recon.parts
+  ]
+  m = match_parts(preds, [j for _, j in gts])
+  rev = [i for i, (_, j) in enumerate(gts) if j.joint_type == 1]
+  res = dict(
+    n_gt=len(gts),
+    n_pred=len(preds),
+    count_ok=len(gts) == len(preds),
+    unmatched_gt=len(m.unmatched_gt),
+    unmatched_pred=len(m.unmatched_pred),
+    ang=float(np.mean(m.ang)) if gts else float("nan"),
+    pos=float(np.mean(m.pos[rev])) if rev else float("nan"),
+    # Pos is defined for revolute GT joints only: None (JSON null) for the others, so it
+    # is not mistaken for a perfect 0.
+    ang_per_part=m.ang.tolist(),
+    pos_per_part=[float(m.pos[i]) if i in rev else None for i in range(len(gts))],
+    warnings=[p.warning for p in recon.parts if p.warning],
+  )
+  S = int(example["target_images"].shape[0])
+  ps, ss, pseen = [], [], []
+  cd = {"cd_s": [], "cd_m": [], "cd_w": []}
+  if gt_meshes is None and cfg.geometry and "object_dir" in example:
+    from artsplat_jax.data.pipeline import gt_part_meshes
 
-        def gt_meshes(s):
-            return gt_part_meshes(example, s)
-    for s in range(S):
-        g = articulate_to(recon, float(s))
-        text, tK = example["target_extrinsics"][s], example["target_intrinsics"][s]
-        r = render_gaussians(g, text, tK, recon.height, recon.width, eps2d=eps2d)
-        ps += psnr(r["color"], example["target_images"][s]).tolist()
-        ss += ssim(r["color"], example["target_images"][s]).tolist()
-        if "target_depth" in example:
-            seen = seen_mask(example["target_depth"][s], text, tK, example["depth"][s],
-                             example["extrinsics"][s], example["intrinsics"][s])
-            pseen += psnr_masked(r["color"], example["target_images"][s], seen).tolist()
-        if not (cfg.geometry and gt_meshes is not None):
-            continue
-        cams = (np.concatenate([example["extrinsics"][s], text]),
-                np.concatenate([example["intrinsics"][s], tK]))
-        pred_pts = _part_points(recon, g, s, cams, cfg, eps2d, rng)
-        gt_m = gt_meshes(s)
-        gt_pts = [sample_surface(mm, cfg.n_points, seed=int(rng.integers(1 << 30)))
-                  for mm in gt_m]
-        whole = np.concatenate(pred_pts)
-        cd["cd_s"].append(chamfer(pred_pts[0], gt_pts[0]))
-        gt_whole = np.concatenate([p for p in gt_pts if len(p)])
-        cd["cd_w"].append(chamfer(whole, gt_whole))
-        pred_of_gt = {j: i for i, j in m.pairs}
-        per = []
-        for gi, (k, _) in enumerate(gts):
-            if k >= len(gt_pts) or len(gt_pts[k]) == 0:
-                continue
-            src = pred_pts[pred_of_gt[gi] + 1] if gi in pred_of_gt else whole
-            per.append(chamfer(src, gt_pts[k]))
-        if per:
-            cd["cd_m"].append(float(np.nanmean(per)))
-    seen_ok = [x for x in pseen if np.isfinite(x)]
-    res.update(psnr=float(np.mean(ps)), ssim=float(np.mean(ss)),
-               psnr_seen=float(np.mean(seen_ok)) if seen_ok else float("nan"),
-               psnr_per_view=[float(x) for x in ps])
-    for k, v in cd.items():
-        res[k] = float(np.nanmean(v)) if v else float("nan")
-    return res
+    def gt_meshes(s):
+      return gt_part_meshes(example, s)
+
+  for s in range(S):
+    g = articulate_to(recon, float(s))
+    text, tK = example["target_extrinsics"][s], example["target_intrinsics"][s]
+    r = render_gaussians(g, text, tK, recon.height, recon.width, eps2d=eps2d)
+    ps += psnr(r["color"], example["target_images"][s]).tolist()
+    ss += ssim(r["color"], example["target_images"][s]).tolist()
+    if "target_depth" in example:
+      seen = seen_mask(
+        example["target_depth"][s],
+        text,
+        tK,
+        example["depth"][s],
+        example["extrinsics"][s],
+        example["intrinsics"][s],
+      )
+      pseen += psnr_masked(r["color"], example["target_images"][s], seen).tolist()
+    if not (cfg.geometry and gt_meshes is not None):
+      continue
+    cams = (
+      np.concatenate([example["extrinsics"][s], text]),
+      np.concatenate([example["intrinsics"][s], tK]),
+    )
+    pred_pts = _part_points(recon, g, s, cams, cfg, eps2d, rng)
+    gt_m = gt_meshes(s)
+    gt_pts = [sample_surface(mm, cfg.n_points, seed=int(rng.integers(1 << 30))) for mm in gt_m]
+    whole = np.concatenate(pred_pts)
+    cd["cd_s"].append(chamfer(pred_pts[0], gt_pts[0]))
+    gt_whole = np.concatenate([p for p in gt_pts if len(p)])
+    cd["cd_w"].append(chamfer(whole, gt_whole))
+    pred_of_gt = {j: i for i, j in m.pairs}
+    per = []
+    for gi, (k, _) in enumerate(gts):
+      if k >= len(gt_pts) or len(gt_pts[k]) == 0:
+        continue
+      src = pred_pts[pred_of_gt[gi] + 1] if gi in pred_of_gt else whole
+      per.append(chamfer(src, gt_pts[k]))
+    if per:
+      cd["cd_m"].append(float(np.nanmean(per)))
+  seen_ok = [x for x in pseen if np.isfinite(x)]
+  res.update(
+    psnr=float(np.mean(ps)),
+    ssim=float(np.mean(ss)),
+    psnr_seen=float(np.mean(seen_ok)) if seen_ok else float("nan"),
+    psnr_per_view=[float(x) for x in ps],
+  )
+  for k, v in cd.items():
+    res[k] = float(np.nanmean(v)) if v else float("nan")
+  return res
 
 
 def aggregate(results: list) -> dict:
-    """Means per split ("single-joint": 1 GT movable part, "multi-joint": >= 2, "all")."""
-    splits = {"single-joint": [r for r in results if r["n_gt"] == 1],
-              "multi-joint": [r for r in results if r["n_gt"] >= 2], "all": list(results)}
-    out = {}
-    for name, rs in splits.items():
-        if not rs:
-            continue
-        agg = {"objects": len(rs),
-               "count_accuracy": float(np.mean([r["count_ok"] for r in rs]))}
-        for key in METRICS + ("time_reconstruct", "time_eval"):
-            vals = np.array([r.get(key, np.nan) for r in rs], float)
-            agg[key] = float(np.nanmean(vals)) if np.isfinite(vals).any() else float("nan")
-        out[name] = agg
-    return out
+  """Means per split ("single-joint": 1 GT movable part, "multi-joint": >= 2, "all")."""
+  splits = {
+    "single-joint": [r for r in results if r["n_gt"] == 1],
+    "multi-joint": [r for r in results if r["n_gt"] >= 2],
+    "all": list(results),
+  }
+  out = {}
+  for name, rs in splits.items():
+    if not rs:
+      continue
+    agg = {"objects": len(rs), "count_accuracy": float(np.mean([r["count_ok"] for r in rs]))}
+    for key in METRICS + ("time_reconstruct", "time_eval"):
+      vals = np.array([r.get(key, np.nan) for r in rs], float)
+      agg[key] = float(np.nanmean(vals)) if np.isfinite(vals).any() else float("nan")
+    out[name] = agg
+  return out
 
 
-def evaluate_split(examples, reconstruct_fn: Callable, cfg: EvalConfig = EvalConfig(),
-                   progress: bool = True) -> dict:
-    """Evaluate every example: reconstruct_fn(example) -> (Reconstruction, eps2d).
+def evaluate_split(
+  examples, reconstruct_fn: Callable, cfg: EvalConfig = EvalConfig(), progress: bool = True
+) -> dict:
+  """Evaluate every example: reconstruct_fn(example) -> (Reconstruction, eps2d).
 
-    examples: iterable of eval examples (dicts). Returns dict(objects=[per-object results],
-    aggregates=aggregate(...)). Timing: reconstruct (forward + post-processing) and eval apart.
-    """
-    from tqdm import tqdm
+  examples: iterable of eval examples (dicts). Returns dict(objects=[per-object results],
+  aggregates=aggregate(...)). Timing: reconstruct (forward + post-processing) and eval apart.
+  """
+  from tqdm import tqdm
 
-    results = []
-    for ex in tqdm(examples, disable=not progress, desc="evaluate", unit="obj"):
-        t0 = time.perf_counter()
-        recon, eps2d = reconstruct_fn(ex)
-        t1 = time.perf_counter()
-        r = evaluate_reconstruction(recon, ex, cfg, eps2d=eps2d)
-        r.update(name=str(ex.get("object_name", len(results))), time_reconstruct=t1 - t0,
-                 time_eval=time.perf_counter() - t1, message=recon.message)
-        results.append(r)
-    return dict(objects=results, aggregates=aggregate(results))
+  results = []
+  for ex in tqdm(examples, disable=not progress, desc="evaluate", unit="obj"):
+    t0 = time.perf_counter()
+    recon, eps2d = reconstruct_fn(ex)
+    t1 = time.perf_counter()
+    r = evaluate_reconstruction(recon, ex, cfg, eps2d=eps2d)
+    r.update(
+      name=str(ex.get("object_name", len(results))),
+      time_reconstruct=t1 - t0,
+      time_eval=time.perf_counter() - t1,
+      message=recon.message,
+    )
+    results.append(r)
+  return dict(objects=results, aggregates=aggregate(results))

@@ -27,14 +27,15 @@ def pixel_points(depth, extri, K):
   K = np.asarray(K, np.float64)
   x = (j[None] - K[:, 0, 2, None, None]) / K[:, 0, 0, None, None]
   y = (i[None] - K[:, 1, 2, None, None]) / K[:, 1, 1, None, None]
-  cam = np.stack([x, y, np.ones_like(x)], -1) * depth[..., None]          # [V, H, W, 3]
+  cam = np.stack([x, y, np.ones_like(x)], -1) * depth[..., None]  # [V, H, W, 3]
   E = np.asarray(extri, np.float64)
   R, t = E[:, :3, :3], E[:, :3, 3]
-  return np.einsum("vji,vhwj->vhwi", R, cam - t[:, None, None, :])       # Rᵀ (X_c − t)
+  return np.einsum("vji,vhwj->vhwi", R, cam - t[:, None, None, :])  # Rᵀ (X_c − t)
 
 
-def seen_mask(target_depth, target_extri, target_K, input_depth, input_extri, input_K,
-              rel_tol: float = 0.03) -> np.ndarray:
+def seen_mask(
+  target_depth, target_extri, target_K, input_depth, input_extri, input_K, rel_tol: float = 0.03
+) -> np.ndarray:
   """Boolean [T, H, W]: target pixels whose surface an input view sees (module docstring).
 
   target_depth [T, H, W], target_extri [T, 3, 4], target_K [T, 3, 3]; input_* the same for the
@@ -42,7 +43,7 @@ def seen_mask(target_depth, target_extri, target_K, input_depth, input_extri, in
   """
   td = np.asarray(target_depth)
   fg = td > 0
-  X = pixel_points(td, target_extri, target_K)[fg]                         # [n, 3]
+  X = pixel_points(td, target_extri, target_K)[fg]  # [n, 3]
   seen = np.zeros(len(X), bool)
   idep = np.asarray(input_depth, np.float64)
   _, h, w = idep.shape

@@ -33,16 +33,22 @@ def articulate(means, quats, joint_type, axis, pivot, delta):
       static:    (μ, q)
   """
   a = safe_normalize(axis)
-  shape = jnp.broadcast_shapes(means.shape[:-1], quats.shape[:-1], jnp.shape(joint_type),
-                               axis.shape[:-1], pivot.shape[:-1], jnp.shape(delta))
+  shape = jnp.broadcast_shapes(
+    means.shape[:-1],
+    quats.shape[:-1],
+    jnp.shape(joint_type),
+    axis.shape[:-1],
+    pivot.shape[:-1],
+    jnp.shape(delta),
+  )
   means = jnp.broadcast_to(means, shape + (3,))
   quats = jnp.broadcast_to(quats, shape + (4,))
   a = jnp.broadcast_to(a, shape + (3,))
   pivot = jnp.broadcast_to(pivot, shape + (3,))
   delta = jnp.broadcast_to(delta, shape)
   jt = jnp.broadcast_to(joint_type, shape)
-  is_rev = (jt == REVOLUTE)
-  is_pri = (jt == PRISMATIC)
+  is_rev = jt == REVOLUTE
+  is_pri = jt == PRISMATIC
   # Feed zero motion to the branch that is not taken so neither branch can produce NaN.
   d_rev = jnp.where(is_rev, delta, 0.0)
   d_pri = jnp.where(is_pri, delta, 0.0)
@@ -50,7 +56,8 @@ def articulate(means, quats, joint_type, axis, pivot, delta):
   rev_means = jnp.einsum("...ij,...j->...i", R, means - pivot) + pivot
   rev_quats = quat_multiply(quat_from_axis_angle(a, d_rev), quats)
   pri_means = means + d_pri[..., None] * a
-  out_means = jnp.where(is_rev[..., None], rev_means,
-                        jnp.where(is_pri[..., None], pri_means, means))
+  out_means = jnp.where(
+    is_rev[..., None], rev_means, jnp.where(is_pri[..., None], pri_means, means)
+  )
   out_quats = jnp.where(is_rev[..., None], rev_quats, quats)
   return out_means, out_quats

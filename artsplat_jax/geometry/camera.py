@@ -28,8 +28,7 @@ _MIN_FOV = 1e-6
 
 def to_homogeneous(extri):
   """[..., 3, 4] -> [..., 4, 4] by appending the row (0, 0, 0, 1)."""
-  bottom = jnp.broadcast_to(jnp.array([0.0, 0.0, 0.0, 1.0], extri.dtype),
-                            extri.shape[:-2] + (1, 4))
+  bottom = jnp.broadcast_to(jnp.array([0.0, 0.0, 0.0, 1.0], extri.dtype), extri.shape[:-2] + (1, 4))
   return jnp.concatenate([extri, bottom], axis=-2)
 
 
@@ -86,18 +85,22 @@ def pose_encoding_to_extri_intri(enc, height, width):
   one = jnp.ones_like(fx)
   cx = jnp.full_like(fx, width / 2.0)
   cy = jnp.full_like(fx, height / 2.0)
-  K = jnp.stack([
+  K = jnp.stack(
+    [
       jnp.stack([fx, zero, cx], -1),
       jnp.stack([zero, fy, cy], -1),
       jnp.stack([zero, zero, one], -1),
-  ], -2)
+    ],
+    -2,
+  )
   return extri, K
 
 
 def pixel_grid(height, width, dtype=jnp.float32):
   """VGGT's integer pixel grid: (u [H, W], v [H, W]) with u = column j, v = row i (no +0.5)."""
-  v, u = jnp.meshgrid(jnp.arange(height, dtype=dtype), jnp.arange(width, dtype=dtype),
-                      indexing="ij")
+  v, u = jnp.meshgrid(
+    jnp.arange(height, dtype=dtype), jnp.arange(width, dtype=dtype), indexing="ij"
+  )
   return u, v
 
 

@@ -61,7 +61,7 @@ def line_distance(o1, a1, o2, a2, parallel_eps=1e-6):
   u1, u2 = safe_normalize(a1), safe_normalize(a2)
   n = jnp.cross(u1, u2)
   nn2 = jnp.sum(n * n, axis=-1)
-  skew_ok = nn2 > parallel_eps ** 2
+  skew_ok = nn2 > parallel_eps**2
   d = o2 - o1
   nn = jnp.sqrt(jnp.where(skew_ok, nn2, 1.0))
   skew_dist = jnp.abs(jnp.sum(d * n, axis=-1)) / nn

@@ -48,12 +48,12 @@ def part_joints(joint_map, part, mask, joint_type):
   """
   k = joint_type.shape[-1]
   means, counts = part_means(joint_map.astype(jnp.float32), part, mask, k)  # [S,K,11], [S,K]
-  tot = jnp.sum(counts, axis=0)                                               # [K]
+  tot = jnp.sum(counts, axis=0)  # [K]
   inv = jnp.einsum("sk,skc->kc", counts, means[..., 3:9]) / jnp.maximum(tot, 1.0)[:, None]
-  value = jnp.where(joint_type == REVOLUTE, means[..., 9],
-                    jnp.where(joint_type == PRISMATIC, means[..., 10], 0.0))
-  return dict(axis=safe_normalize(inv[:, 0:3]), pivot=inv[:, 3:6], value=value,
-              present=counts > 0)
+  value = jnp.where(
+    joint_type == REVOLUTE, means[..., 9], jnp.where(joint_type == PRISMATIC, means[..., 10], 0.0)
+  )
+  return dict(axis=safe_normalize(inv[:, 0:3]), pivot=inv[:, 3:6], value=value, present=counts > 0)
 
 
 def gaussians_to_state(means, quats, joint_map, part, mask, joint_type, target):
@@ -69,10 +69,10 @@ def gaussians_to_state(means, quats, joint_map, part, mask, joint_type, target):
   """
   pj = part_joints(joint_map, part, mask, joint_type)
   n_states = means.shape[0]
-  lbl = jnp.clip(part, 0, None)                               # bg -> row 0 (static) below
+  lbl = jnp.clip(part, 0, None)  # bg -> row 0 (static) below
   moving = (part >= 1) & (joint_type[lbl] > 0)
   state_of = jnp.arange(n_states).reshape((n_states,) + (1,) * (part.ndim - 1))
-  v_src = pj["value"][state_of, lbl]                          # [S, V, H, W]
+  v_src = pj["value"][state_of, lbl]  # [S, V, H, W]
   v_tgt = pj["value"][target][lbl]
   ok = moving & pj["present"][state_of, lbl] & pj["present"][target][lbl]
   delta = jnp.where(ok, v_tgt - v_src, 0.0)

@@ -28,12 +28,15 @@ def quat_multiply(q1, q2):
   """
   w1, x1, y1, z1 = (q1[..., i] for i in range(4))
   w2, x2, y2, z2 = (q2[..., i] for i in range(4))
-  return jnp.stack([
+  return jnp.stack(
+    [
       w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
       w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
       w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
       w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-  ], axis=-1)
+    ],
+    axis=-1,
+  )
 
 
 def quat_conjugate(q):
@@ -78,11 +81,14 @@ def quat_to_rotmat(q):
   r20 = s * (x * z - y * w)
   r21 = s * (y * z + x * w)
   r22 = 1 - s * (x * x + y * y)
-  return jnp.stack([
+  return jnp.stack(
+    [
       jnp.stack([r00, r01, r02], -1),
       jnp.stack([r10, r11, r12], -1),
       jnp.stack([r20, r21, r22], -1),
-  ], -2)
+    ],
+    -2,
+  )
 
 
 def rotmat_to_quat(R):
@@ -95,19 +101,27 @@ def rotmat_to_quat(R):
   m00, m01, m02 = R[..., 0, 0], R[..., 0, 1], R[..., 0, 2]
   m10, m11, m12 = R[..., 1, 0], R[..., 1, 1], R[..., 1, 2]
   m20, m21, m22 = R[..., 2, 0], R[..., 2, 1], R[..., 2, 2]
-  q_abs = safe_sqrt(jnp.stack([
-      1.0 + m00 + m11 + m22,
-      1.0 + m00 - m11 - m22,
-      1.0 - m00 + m11 - m22,
-      1.0 - m00 - m11 + m22,
-  ], axis=-1))
+  q_abs = safe_sqrt(
+    jnp.stack(
+      [
+        1.0 + m00 + m11 + m22,
+        1.0 + m00 - m11 - m22,
+        1.0 - m00 + m11 - m22,
+        1.0 - m00 - m11 + m22,
+      ],
+      axis=-1,
+    )
+  )
   # Row k is 2|q_k| times the quaternion, expressed from the matrix entries.
-  cands = jnp.stack([
+  cands = jnp.stack(
+    [
       jnp.stack([q_abs[..., 0] ** 2, m21 - m12, m02 - m20, m10 - m01], -1),
       jnp.stack([m21 - m12, q_abs[..., 1] ** 2, m10 + m01, m02 + m20], -1),
       jnp.stack([m02 - m20, m10 + m01, q_abs[..., 2] ** 2, m12 + m21], -1),
       jnp.stack([m10 - m01, m20 + m02, m21 + m12, q_abs[..., 3] ** 2], -1),
-  ], axis=-2)
+    ],
+    axis=-2,
+  )
   cands = cands / (2.0 * jnp.maximum(q_abs[..., None], 0.1))
   pick = jnp.argmax(q_abs, axis=-1)
   onehot = (jnp.arange(4) == pick[..., None]).astype(R.dtype)

@@ -10,11 +10,14 @@ def skew(v):
   """Cross-product matrix [v]_x [..., 3, 3] of v [..., 3], so that [v]_x w = v × w."""
   x, y, z = v[..., 0], v[..., 1], v[..., 2]
   o = jnp.zeros_like(x)
-  return jnp.stack([
+  return jnp.stack(
+    [
       jnp.stack([o, -z, y], -1),
       jnp.stack([z, o, -x], -1),
       jnp.stack([-y, x, o], -1),
-  ], -2)
+    ],
+    -2,
+  )
 
 
 def rodrigues(axis, angle):
@@ -40,6 +43,7 @@ def rotation_angle(Ra, Rb):
   """
   R = Ra @ jnp.swapaxes(Rb, -1, -2)
   cos = (R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2] - 1.0) / 2.0
-  w = jnp.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
-                 R[..., 1, 0] - R[..., 0, 1]], -1)
+  w = jnp.stack(
+    [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1
+  )
   return jnp.arctan2(safe_norm(w) / 2.0, cos)

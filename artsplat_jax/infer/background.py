@@ -29,43 +29,43 @@ MIN_BORDER_FRACTION = 0.5
 
 
 def _border(img: np.ndarray) -> np.ndarray:
-    return np.concatenate([img[0], img[-1], img[1:-1, 0], img[1:-1, -1]], 0)
+  return np.concatenate([img[0], img[-1], img[1:-1, 0], img[1:-1, -1]], 0)
 
 
 def backdrop_colors(images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per image the border's median colour [..., 3] and whether it is plain [...] bool."""
-    imgs = np.asarray(images, np.float32)
-    flat = imgs.reshape((-1,) + imgs.shape[-3:])
-    cols, plain = [], []
-    for im in flat:
-        b = _border(im)
-        c = np.median(b, 0)
-        cols.append(c)
-        plain.append(float((np.abs(b - c).max(-1) <= COLOR_TOLERANCE).mean()) >= MIN_BORDER_FRACTION)
-    shape = imgs.shape[:-3]
-    return np.asarray(cols, np.float32).reshape(shape + (3,)), np.asarray(plain).reshape(shape)
+  """Per image the border's median colour [..., 3] and whether it is plain [...] bool."""
+  imgs = np.asarray(images, np.float32)
+  flat = imgs.reshape((-1,) + imgs.shape[-3:])
+  cols, plain = [], []
+  for im in flat:
+    b = _border(im)
+    c = np.median(b, 0)
+    cols.append(c)
+    plain.append(float((np.abs(b - c).max(-1) <= COLOR_TOLERANCE).mean()) >= MIN_BORDER_FRACTION)
+  shape = imgs.shape[:-3]
+  return np.asarray(cols, np.float32).reshape(shape + (3,)), np.asarray(plain).reshape(shape)
 
 
 def foreground_masks(images: np.ndarray) -> np.ndarray:
-    """Object pixels of images [..., H, W, 3] in [0, 1] -> bool [..., H, W] (see module doc).
+  """Object pixels of images [..., H, W, 3] in [0, 1] -> bool [..., H, W] (see module doc).
 
-    Images whose border is not a plain colour are all object (True everywhere).
-    """
-    from scipy import ndimage
+  Images whose border is not a plain colour are all object (True everywhere).
+  """
+  from scipy import ndimage
 
-    imgs = np.asarray(images, np.float32)
-    if imgs.ndim < 3 or imgs.shape[-1] != 3:
-        raise ValueError(f"foreground_masks: images must be [..., H, W, 3], got {imgs.shape}")
-    h, w = imgs.shape[-3:-1]
-    flat = imgs.reshape((-1, h, w, 3))
-    cols, plain = backdrop_colors(flat)
-    out = np.ones(flat.shape[:3], bool)
-    for i, im in enumerate(flat):
-        if not plain[i]:
-            continue
-        cand = np.abs(im - cols[i]).max(-1) <= COLOR_TOLERANCE
-        lab, _ = ndimage.label(cand)  # 4-connectivity (the default structure)
-        touching = np.unique(_border(lab[..., None])[:, 0])
-        touching = touching[touching > 0]
-        out[i] = ~np.isin(lab, touching)
-    return out.reshape(imgs.shape[:-1])
+  imgs = np.asarray(images, np.float32)
+  if imgs.ndim < 3 or imgs.shape[-1] != 3:
+    raise ValueError(f"foreground_masks: images must be [..., H, W, 3], got {imgs.shape}")
+  h, w = imgs.shape[-3:-1]
+  flat = imgs.reshape((-1, h, w, 3))
+  cols, plain = backdrop_colors(flat)
+  out = np.ones(flat.shape[:3], bool)
+  for i, im in enumerate(flat):
+    if not plain[i]:
+      continue
+    cand = np.abs(im - cols[i]).max(-1) <= COLOR_TOLERANCE
+    lab, _ = ndimage.label(cand)  # 4-connectivity (the default structure)
+    touching = np.unique(_border(lab[..., None])[:, 0])
+    touching = touching[touching > 0]
+    out[i] = ~np.isin(lab, touching)
+  return out.reshape(imgs.shape[:-1])

@@ -27,164 +27,180 @@ SH_C0 = 0.28209479177387814  # DC basis constant of real SH (colour = C0 * sh0 +
 
 @dataclasses.dataclass(frozen=True)
 class PostConfig:
-    """Post-processing knobs.
+  """Post-processing knobs.
 
-    voxel_size: merge voxel edge (normalized units; DESIGN decision 5: 0.003). None = no merge.
-    min_opacity: drop per-pixel Gaussians with opacity below this before merging.
-    conf_quantile: drop pixels whose depth confidence is below this quantile (0 = keep all).
-    parts: PartConfig for HDBSCAN part discovery.
-    """
+  voxel_size: merge voxel edge (normalized units; DESIGN decision 5: 0.003). None = no merge.
+  min_opacity: drop per-pixel Gaussians with opacity below this before merging.
+  conf_quantile: drop pixels whose depth confidence is below this quantile (0 = keep all).
+  parts: PartConfig for HDBSCAN part discovery.
+  """
 
-    voxel_size: float | None = 0.003
-    min_opacity: float = 0.005
-    conf_quantile: float = 0.0
-    parts: PartConfig = PartConfig()
+  voxel_size: float | None = 0.003
+  min_opacity: float = 0.005
+  conf_quantile: float = 0.0
+  parts: PartConfig = PartConfig()
 
 
 @dataclasses.dataclass
 class Reconstruction:
-    """An articulated Gaussian reconstruction (numpy, canonical normalized frame).
+  """An articulated Gaussian reconstruction (numpy, canonical normalized frame).
 
-    Gaussians (M of them): means [M,3], quats [M,4] wxyz (unit), scales [M,3] (std devs,
-    normalized units), opacities [M] in [0,1], sh [M,K,3] (K = 1, 4, 9, 16 or 25; colour =
-    SH sum + 0.5), state [M] int32 birth state, part [M] int32 (0 = static base, k = parts[k-1]).
-    parts: list[Part]. extrinsics [S,V,3,4] w2c and intrinsics [S,V,3,3] (pixels) of the input
-    images, image size (height, width). message: e.g. "no moving part found ...".
-    timings: seconds per post-processing step.
-    """
+  Gaussians (M of them): means [M,3], quats [M,4] wxyz (unit), scales [M,3] (std devs,
+  normalized units), opacities [M] in [0,1], sh [M,K,3] (K = 1, 4, 9, 16 or 25; colour =
+  SH sum + 0.5), state [M] int32 birth state, part [M] int32 (0 = static base, k = parts[k-1]).
+  parts: list[Part]. extrinsics [S,V,3,4] w2c and intrinsics [S,V,3,3] (pixels) of the input
+  images, image size (height, width). message: e.g. "no moving part found ...".
+  timings: seconds per post-processing step.
+  """
 
-    means: np.ndarray
-    quats: np.ndarray
-    scales: np.ndarray
-    opacities: np.ndarray
-    sh: np.ndarray
-    state: np.ndarray
-    part: np.ndarray
-    parts: list
-    extrinsics: np.ndarray
-    intrinsics: np.ndarray
-    height: int
-    width: int
-    message: str | None = None
-    timings: dict = dataclasses.field(default_factory=dict)
+  means: np.ndarray
+  quats: np.ndarray
+  scales: np.ndarray
+  opacities: np.ndarray
+  sh: np.ndarray
+  state: np.ndarray
+  part: np.ndarray
+  parts: list
+  extrinsics: np.ndarray
+  intrinsics: np.ndarray
+  height: int
+  width: int
+  message: str | None = None
+  timings: dict = dataclasses.field(default_factory=dict)
 
-    @property
-    def num_states(self) -> int:
-        return int(self.extrinsics.shape[0])
+  @property
+  def num_states(self) -> int:
+    return int(self.extrinsics.shape[0])
 
-    @property
-    def num_gaussians(self) -> int:
-        return int(self.means.shape[0])
+  @property
+  def num_gaussians(self) -> int:
+    return int(self.means.shape[0])
 
 
 def _get(obj: Any, name: str):
-    if isinstance(obj, dict):
-        return obj.get(name)
-    return getattr(obj, name, None)
+  if isinstance(obj, dict):
+    return obj.get(name)
+  return getattr(obj, name, None)
 
 
 def _normalize_quats(q: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(q, axis=-1, keepdims=True)
-    out = np.where(n > 1e-12, q / np.maximum(n, 1e-12), np.array([1.0, 0, 0, 0], q.dtype))
-    return out.astype(np.float32)
+  n = np.linalg.norm(q, axis=-1, keepdims=True)
+  out = np.where(n > 1e-12, q / np.maximum(n, 1e-12), np.array([1.0, 0, 0, 0], q.dtype))
+  return out.astype(np.float32)
 
 
 def postprocess(
-    preds: Any,
-    config: PostConfig = PostConfig(),
-    raw_to_gaussians: Callable[[np.ndarray], dict] | None = None,
+  preds: Any,
+  config: PostConfig = PostConfig(),
+  raw_to_gaussians: Callable[[np.ndarray], dict] | None = None,
 ) -> Reconstruction:
-    """Turn per-pixel predictions into a Reconstruction.
+  """Turn per-pixel predictions into a Reconstruction.
 
-    Args:
-      preds: `model.Predictions` or a dict with the same fields, leading [S, V, H, W]:
-        `gaussians` (means [..,3], quats [..,4] wxyz, scales [..,3], opacities [..], sh [..,K,3];
-        an object or dict), `merge_conf` [S,V,H,W], `joint_map` [S,V,H,W,11],
-        `extrinsics` [S,V,3,4], `intrinsics` [S,V,3,3]; optional `depth_conf` [S,V,H,W],
-        `gaussians_raw` [S,V,H,W,83] and `valid` [S,V,H,W] bool (oracle: GT foreground).
-      config: PostConfig.
-      raw_to_gaussians: if given (and `gaussians_raw` present), the raw channels are merged as
-        AnySplat does (pre-activation averaging) and this maps merged raw [M,83] to a dict of
-        activated means-free parameters (quats, scales, opacities, sh). Otherwise the activated
-        parameters are merged directly (quaternions sign-aligned to w >= 0 first).
-    Returns:
-      Reconstruction.
-    """
-    t0 = time.perf_counter()
-    g = _get(preds, "gaussians")
-    if g is None:
-        raise ValueError("postprocess: preds has no `gaussians`")
-    means = np.asarray(_get(g, "means"), np.float32)
-    if means.ndim != 5 or means.shape[-1] != 3:
-        raise ValueError(f"postprocess: gaussians.means must be [S,V,H,W,3], got {means.shape}")
-    s_, v_, h_, w_ = means.shape[:4]
-    n = s_ * v_ * h_ * w_
-    jm = np.asarray(_get(preds, "joint_map"), np.float32)
-    if jm.shape != (s_, v_, h_, w_, 11):
-        raise ValueError(f"postprocess: joint_map must be {(s_, v_, h_, w_, 11)}, got {jm.shape}")
-    conf = _get(preds, "merge_conf")
-    conf = np.zeros(n, np.float32) if conf is None else np.asarray(conf, np.float32).reshape(n)
-    opac = np.asarray(_get(g, "opacities"), np.float32).reshape(n)
-    state = np.repeat(np.arange(s_, dtype=np.int32), v_ * h_ * w_)
+  Args:
+    preds: `model.Predictions` or a dict with the same fields, leading [S, V, H, W]:
+      `gaussians` (means [..,3], quats [..,4] wxyz, scales [..,3], opacities [..], sh [..,K,3];
+      an object or dict), `merge_conf` [S,V,H,W], `joint_map` [S,V,H,W,11],
+      `extrinsics` [S,V,3,4], `intrinsics` [S,V,3,3]; optional `depth_conf` [S,V,H,W],
+      `gaussians_raw` [S,V,H,W,83] and `valid` [S,V,H,W] bool (oracle: GT foreground).
+    config: PostConfig.
+    raw_to_gaussians: if given (and `gaussians_raw` present), the raw channels are merged as
+      AnySplat does (pre-activation averaging) and this maps merged raw [M,83] to a dict of
+      activated means-free parameters (quats, scales, opacities, sh). Otherwise the activated
+      parameters are merged directly (quaternions sign-aligned to w >= 0 first).
+  Returns:
+    Reconstruction.
+  """
+  t0 = time.perf_counter()
+  g = _get(preds, "gaussians")
+  if g is None:
+    raise ValueError("postprocess: preds has no `gaussians`")
+  means = np.asarray(_get(g, "means"), np.float32)
+  if means.ndim != 5 or means.shape[-1] != 3:
+    raise ValueError(f"postprocess: gaussians.means must be [S,V,H,W,3], got {means.shape}")
+  s_, v_, h_, w_ = means.shape[:4]
+  n = s_ * v_ * h_ * w_
+  jm = np.asarray(_get(preds, "joint_map"), np.float32)
+  if jm.shape != (s_, v_, h_, w_, 11):
+    raise ValueError(f"postprocess: joint_map must be {(s_, v_, h_, w_, 11)}, got {jm.shape}")
+  conf = _get(preds, "merge_conf")
+  conf = np.zeros(n, np.float32) if conf is None else np.asarray(conf, np.float32).reshape(n)
+  opac = np.asarray(_get(g, "opacities"), np.float32).reshape(n)
+  state = np.repeat(np.arange(s_, dtype=np.int32), v_ * h_ * w_)
 
-    keep = np.isfinite(means.reshape(n, 3)).all(-1) & (opac >= config.min_opacity)
-    valid = _get(preds, "valid")
-    if valid is not None:
-        keep &= np.asarray(valid, bool).reshape(n)
-    dconf = _get(preds, "depth_conf")
-    if dconf is not None and config.conf_quantile > 0:
-        dc = np.asarray(dconf, np.float32).reshape(n)
-        keep &= dc >= np.quantile(dc[keep], config.conf_quantile) if keep.any() else keep
+  keep = np.isfinite(means.reshape(n, 3)).all(-1) & (opac >= config.min_opacity)
+  valid = _get(preds, "valid")
+  if valid is not None:
+    keep &= np.asarray(valid, bool).reshape(n)
+  dconf = _get(preds, "depth_conf")
+  if dconf is not None and config.conf_quantile > 0:
+    dc = np.asarray(dconf, np.float32).reshape(n)
+    keep &= dc >= np.quantile(dc[keep], config.conf_quantile) if keep.any() else keep
 
-    raw = _get(preds, "gaussians_raw")
-    use_raw = raw_to_gaussians is not None and raw is not None
-    if use_raw:
-        feats = np.asarray(raw, np.float32).reshape(n, -1)
-    else:
-        quats = np.asarray(_get(g, "quats"), np.float32).reshape(n, 4)
-        quats = np.where(quats[:, :1] < 0, -quats, quats)
-        sh = np.asarray(_get(g, "sh"), np.float32)
-        k = sh.shape[-2]
-        feats = np.concatenate([quats, np.asarray(_get(g, "scales"), np.float32).reshape(n, 3),
-                                opac[:, None], sh.reshape(n, k * 3)], -1)
-    jm_flat = jm.reshape(n, 11)
-    t1 = time.perf_counter()
-    if config.voxel_size is None:
-        m_pts, m_state = means.reshape(n, 3)[keep], state[keep]
-        gfeat, m_jm = feats[keep], jm_flat[keep]
-    else:
-        res = voxel_merge(means.reshape(n, 3), [feats, jm_flat], conf, config.voxel_size,
-                          group=state, valid=keep)
-        m_pts, m_state = res.points, res.group
-        gfeat, m_jm = res.features
-    t2 = time.perf_counter()
-    if use_raw:
-        act = raw_to_gaussians(gfeat)
-        quats = _normalize_quats(np.asarray(act["quats"], np.float32))
-        scales = np.asarray(act["scales"], np.float32)
-        opacities = np.asarray(act["opacities"], np.float32)
-        sh = np.asarray(act["sh"], np.float32)
-    else:
-        quats = _normalize_quats(gfeat[:, 0:4])
-        scales = gfeat[:, 4:7]
-        opacities = gfeat[:, 7]
-        sh = gfeat[:, 8:].reshape(-1, k, 3)
-    t3 = time.perf_counter()
-    seg = discover_parts(m_jm, m_state, s_, weights=opacities, config=config.parts,
-                         positions=m_pts)
-    t4 = time.perf_counter()
-    recon = Reconstruction(
-        means=m_pts.astype(np.float32), quats=quats, scales=scales, opacities=opacities, sh=sh,
-        state=m_state.astype(np.int32), part=seg.labels, parts=seg.parts,
-        extrinsics=np.asarray(_get(preds, "extrinsics"), np.float32),
-        intrinsics=np.asarray(_get(preds, "intrinsics"), np.float32),
-        height=h_, width=w_, message=seg.message,
-        timings=dict(filter=t1 - t0, merge=t2 - t1, activate=t3 - t2, parts=t4 - t3))
-    # The camera head predicts camera 0 freely (near, not at, the identity): move everything into
-    # its frame so image 0's world-to-camera is exactly [I | 0], as the outputs promise.
-    from artsplat_jax.infer.frame import to_first_camera
+  raw = _get(preds, "gaussians_raw")
+  use_raw = raw_to_gaussians is not None and raw is not None
+  if use_raw:
+    feats = np.asarray(raw, np.float32).reshape(n, -1)
+  else:
+    quats = np.asarray(_get(g, "quats"), np.float32).reshape(n, 4)
+    quats = np.where(quats[:, :1] < 0, -quats, quats)
+    sh = np.asarray(_get(g, "sh"), np.float32)
+    k = sh.shape[-2]
+    feats = np.concatenate(
+      [
+        quats,
+        np.asarray(_get(g, "scales"), np.float32).reshape(n, 3),
+        opac[:, None],
+        sh.reshape(n, k * 3),
+      ],
+      -1,
+    )
+  jm_flat = jm.reshape(n, 11)
+  t1 = time.perf_counter()
+  if config.voxel_size is None:
+    m_pts, m_state = means.reshape(n, 3)[keep], state[keep]
+    gfeat, m_jm = feats[keep], jm_flat[keep]
+  else:
+    res = voxel_merge(
+      means.reshape(n, 3), [feats, jm_flat], conf, config.voxel_size, group=state, valid=keep
+    )
+    m_pts, m_state = res.points, res.group
+    gfeat, m_jm = res.features
+  t2 = time.perf_counter()
+  if use_raw:
+    act = raw_to_gaussians(gfeat)
+    quats = _normalize_quats(np.asarray(act["quats"], np.float32))
+    scales = np.asarray(act["scales"], np.float32)
+    opacities = np.asarray(act["opacities"], np.float32)
+    sh = np.asarray(act["sh"], np.float32)
+  else:
+    quats = _normalize_quats(gfeat[:, 0:4])
+    scales = gfeat[:, 4:7]
+    opacities = gfeat[:, 7]
+    sh = gfeat[:, 8:].reshape(-1, k, 3)
+  t3 = time.perf_counter()
+  seg = discover_parts(m_jm, m_state, s_, weights=opacities, config=config.parts, positions=m_pts)
+  t4 = time.perf_counter()
+  recon = Reconstruction(
+    means=m_pts.astype(np.float32),
+    quats=quats,
+    scales=scales,
+    opacities=opacities,
+    sh=sh,
+    state=m_state.astype(np.int32),
+    part=seg.labels,
+    parts=seg.parts,
+    extrinsics=np.asarray(_get(preds, "extrinsics"), np.float32),
+    intrinsics=np.asarray(_get(preds, "intrinsics"), np.float32),
+    height=h_,
+    width=w_,
+    message=seg.message,
+    timings=dict(filter=t1 - t0, merge=t2 - t1, activate=t3 - t2, parts=t4 - t3),
+  )
+  # The camera head predicts camera 0 freely (near, not at, the identity): move everything into
+  # its frame so image 0's world-to-camera is exactly [I | 0], as the outputs promise.
+  from artsplat_jax.infer.frame import to_first_camera
 
-    recon = to_first_camera(recon)
-    t5 = time.perf_counter()
-    recon.timings.update(frame=t5 - t4, total=t5 - t0)
-    return recon
+  recon = to_first_camera(recon)
+  t5 = time.perf_counter()
+  recon.timings.update(frame=t5 - t4, total=t5 - t0)
+  return recon

@@ -11,71 +11,97 @@ from artsplat_jax.splat import EPS2D
 __all__ = ["render_gaussians", "render_state"]
 
 
-def render_gaussians(gaussians: dict, extrinsics: np.ndarray, intrinsics: np.ndarray,
-                     height: int, width: int, background=(1.0, 1.0, 1.0),
-                     batch: int = 4, eps2d: float = EPS2D) -> dict:
-    """Render Gaussians from C cameras.
+def render_gaussians(
+  gaussians: dict,
+  extrinsics: np.ndarray,
+  intrinsics: np.ndarray,
+  height: int,
+  width: int,
+  background=(1.0, 1.0, 1.0),
+  batch: int = 4,
+  eps2d: float = EPS2D,
+) -> dict:
+  """Render Gaussians from C cameras.
 
-    Args:
-      gaussians: dict(means [N,3], quats [N,4] wxyz, scales [N,3], opacities [N], sh [N,K,3]).
-      extrinsics: [C,3,4] world-to-camera (OpenCV). intrinsics: [C,3,3] pixels, pixel centres at
-        +0.5 (rasterizer convention).
-      background: RGB in [0,1] (white by default, as the evaluation protocol).
-      batch: cameras per rasterizer call (bounds memory).
-      eps2d: the rasterizer's 2D dilation in px^2 (0.3 = gsplat / AnySplat, what predicted
-        Gaussians are trained for).
-    Returns:
-      dict(color [C,H,W,3] clipped to [0,1], alpha [C,H,W], depth [C,H,W] (expected z, 0 where
-      alpha < 1e-6)) as numpy float32.
-    """
-    from artsplat_jax import splat  # imported lazily: the rasterizer is heavy to import
+  Args:
+    gaussians: dict(means [N,3], quats [N,4] wxyz, scales [N,3], opacities [N], sh [N,K,3]).
+    extrinsics: [C,3,4] world-to-camera (OpenCV). intrinsics: [C,3,3] pixels, pixel centres at
+      +0.5 (rasterizer convention).
+    background: RGB in [0,1] (white by default, as the evaluation protocol).
+    batch: cameras per rasterizer call (bounds memory).
+    eps2d: the rasterizer's 2D dilation in px^2 (0.3 = gsplat / AnySplat, what predicted
+      Gaussians are trained for).
+  Returns:
+    dict(color [C,H,W,3] clipped to [0,1], alpha [C,H,W], depth [C,H,W] (expected z, 0 where
+    alpha < 1e-6)) as numpy float32.
+  """
+  from artsplat_jax import splat  # imported lazily: the rasterizer is heavy to import
 
-    ext = np.asarray(extrinsics, np.float32).reshape(-1, 3, 4)
-    Ks = np.asarray(intrinsics, np.float32).reshape(-1, 3, 3)
-    c = ext.shape[0]
-    view = np.tile(np.eye(4, dtype=np.float32), (c, 1, 1))
-    view[:, :3, :] = ext
-    n = int(np.asarray(gaussians["means"]).shape[0])
-    if n == 0:
-        bg = np.broadcast_to(np.asarray(background, np.float32), (c, height, width, 3))
-        z = np.zeros((c, height, width), np.float32)
-        return dict(color=bg.copy(), alpha=z, depth=z.copy())
-    args = [np.asarray(gaussians[k], np.float32)
-            for k in ("means", "quats", "scales", "opacities", "sh")]
-    # Pad the Gaussians to a power-of-two count (opacity 0: no contribution) and the cameras to
-    # whole batches, so calls with similar sizes reuse one compiled rasterizer.
-    n_pad = max(1024, 1 << (n - 1).bit_length()) - n
-    if n_pad:
-        args = [np.concatenate([a, np.repeat(a[:1], n_pad, 0)]) for a in args]
-        args[3][n:] = 0.0
-        args[2][n:] = 1e-6
-    c_pad = (-c) % batch if c > batch else 0
-    if c_pad:
-        view = np.concatenate([view, np.repeat(view[-1:], c_pad, 0)])
-        Ks = np.concatenate([Ks, np.repeat(Ks[-1:], c_pad, 0)])
-    colors, alphas, depths = [], [], []
-    for s in range(0, c + c_pad, batch):
-        out = splat.render_retry(*args, view[s:s + batch], Ks[s:s + batch], height, width,
-                                 np.asarray(background, np.float32), eps2d=float(eps2d))
-        a = np.asarray(out.alpha)
-        colors.append(np.clip(np.asarray(out.color), 0.0, 1.0))
-        alphas.append(a)
-        depths.append(np.where(a > 1e-6, np.asarray(out.expected_depth), 0.0))
-    return dict(color=np.concatenate(colors)[:c].astype(np.float32),
-                alpha=np.concatenate(alphas)[:c].astype(np.float32),
-                depth=np.concatenate(depths)[:c].astype(np.float32))
+  ext = np.asarray(extrinsics, np.float32).reshape(-1, 3, 4)
+  Ks = np.asarray(intrinsics, np.float32).reshape(-1, 3, 3)
+  c = ext.shape[0]
+  view = np.tile(np.eye(4, dtype=np.float32), (c, 1, 1))
+  view[:, :3, :] = ext
+  n = int(np.asarray(gaussians["means"]).shape[0])
+  if n == 0:
+    bg = np.broadcast_to(np.asarray(background, np.float32), (c, height, width, 3))
+    z = np.zeros((c, height, width), np.float32)
+    return dict(color=bg.copy(), alpha=z, depth=z.copy())
+  args = [
+    np.asarray(gaussians[k], np.float32) for k in ("means", "quats", "scales", "opacities", "sh")
+  ]
+  # Pad the Gaussians to a power-of-two count (opacity 0: no contribution) and the cameras to
+  # whole batches, so calls with similar sizes reuse one compiled rasterizer.
+  n_pad = max(1024, 1 << (n - 1).bit_length()) - n
+  if n_pad:
+    args = [np.concatenate([a, np.repeat(a[:1], n_pad, 0)]) for a in args]
+    args[3][n:] = 0.0
+    args[2][n:] = 1e-6
+  c_pad = (-c) % batch if c > batch else 0
+  if c_pad:
+    view = np.concatenate([view, np.repeat(view[-1:], c_pad, 0)])
+    Ks = np.concatenate([Ks, np.repeat(Ks[-1:], c_pad, 0)])
+  colors, alphas, depths = [], [], []
+  for s in range(0, c + c_pad, batch):
+    out = splat.render_retry(
+      *args,
+      view[s : s + batch],
+      Ks[s : s + batch],
+      height,
+      width,
+      np.asarray(background, np.float32),
+      eps2d=float(eps2d),
+    )
+    a = np.asarray(out.alpha)
+    colors.append(np.clip(np.asarray(out.color), 0.0, 1.0))
+    alphas.append(a)
+    depths.append(np.where(a > 1e-6, np.asarray(out.expected_depth), 0.0))
+  return dict(
+    color=np.concatenate(colors)[:c].astype(np.float32),
+    alpha=np.concatenate(alphas)[:c].astype(np.float32),
+    depth=np.concatenate(depths)[:c].astype(np.float32),
+  )
 
 
-def render_state(recon: Reconstruction, target, extrinsics, intrinsics, height=None, width=None,
-                 background=(1.0, 1.0, 1.0), parts=None) -> dict:
-    """Articulate `recon` to `target` (see `articulate_to`) and render it.
+def render_state(
+  recon: Reconstruction,
+  target,
+  extrinsics,
+  intrinsics,
+  height=None,
+  width=None,
+  background=(1.0, 1.0, 1.0),
+  parts=None,
+) -> dict:
+  """Articulate `recon` to `target` (see `articulate_to`) and render it.
 
-    parts: optional iterable of part ids (0 = base) to keep; others are muted (opacity 0 is
-    dropped entirely), e.g. for per-part depth in TSDF meshing.
-    """
-    g = articulate_to(recon, target)
-    if parts is not None:
-        keep = np.isin(recon.part, np.asarray(list(parts)))
-        g = {k: v[keep] for k, v in g.items()}
-    return render_gaussians(g, extrinsics, intrinsics, height or recon.height,
-                            width or recon.width, background)
+  parts: optional iterable of part ids (0 = base) to keep; others are muted (opacity 0 is
+  dropped entirely), e.g. for per-part depth in TSDF meshing.
+  """
+  g = articulate_to(recon, target)
+  if parts is not None:
+    keep = np.isin(recon.part, np.asarray(list(parts)))
+    g = {k: v[keep] for k, v in g.items()}
+  return render_gaussians(
+    g, extrinsics, intrinsics, height or recon.height, width or recon.width, background
+  )

@@ -21,13 +21,13 @@ from artsplat_jax.losses.smooth import smooth_loss
 # LPIPS weights. `points` is an auxiliary outside the paper (VGGT's point-map loss, off by
 # default).
 _TERMS = {
-    "pose": (pose_loss, "pose"),
-    "depth": (depth_loss, "depth"),
-    "joint": (joint_loss, "joint"),
-    "consist": (consistency_loss, None),
-    "smooth": (smooth_loss, "smooth"),
-    "points": (points_loss, "points"),
-    "rgb": (render_loss, "rgb"),
+  "pose": (pose_loss, "pose"),
+  "depth": (depth_loss, "depth"),
+  "joint": (joint_loss, "joint"),
+  "consist": (consistency_loss, None),
+  "smooth": (smooth_loss, "smooth"),
+  "points": (points_loss, "points"),
+  "rgb": (render_loss, "rgb"),
 }
 
 
@@ -56,13 +56,25 @@ def compute_losses(preds, batch, cfg, lpips_params=None):
     if w == 0:
       continue
     sub_cfg = None if sub is None else cfg[sub]
-    out.update(fn(preds, batch, sub_cfg, lpips_params) if name == "rgb"
-               else fn(preds, batch, sub_cfg))
+    out.update(
+      fn(preds, batch, sub_cfg, lpips_params) if name == "rgb" else fn(preds, batch, sub_cfg)
+    )
     total = total + w * out[name]
   out["total"] = total
   return out
 
 
-__all__ = ["compute_losses", "consistency_loss", "depth_loss", "gradient_loss", "joint_loss",
-           "part_means", "points_loss", "pose_loss", "render_loss", "render_states", "rgb_loss",
-           "smooth_loss"]
+__all__ = [
+  "compute_losses",
+  "consistency_loss",
+  "depth_loss",
+  "gradient_loss",
+  "joint_loss",
+  "part_means",
+  "points_loss",
+  "pose_loss",
+  "render_loss",
+  "render_states",
+  "rgb_loss",
+  "smooth_loss",
+]

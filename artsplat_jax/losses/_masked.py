@@ -64,8 +64,10 @@ def confidence_regression(err, conf, mask, cfg):
   # log is guarded so a (wrongly) non-positive confidence gives a large finite loss, not NaN.
   conf_term = cfg.gamma * err * conf - cfg.alpha * jnp.log(jnp.maximum(conf, 1e-6))
   kw = dict(quantile=cfg.quantile, min_elements=cfg.min_elements)
-  return (quantile_filtered_mean(zero_nonfinite(conf_term), mask, **kw),
-          quantile_filtered_mean(zero_nonfinite(err), mask, **kw))
+  return (
+    quantile_filtered_mean(zero_nonfinite(conf_term), mask, **kw),
+    quantile_filtered_mean(zero_nonfinite(err), mask, **kw),
+  )
 
 
 def huber(x, delta=1.0):

@@ -30,15 +30,14 @@ def gradient_loss(pred, gt, mask, n_scales=4, hard_max=100.0):
   """
   total = 0.0
   for k in range(n_scales):
-    s = 2 ** k
+    s = 2**k
     p, g = pred[:, ::s, ::s], gt[:, ::s, ::s]
     m = mask[:, ::s, ::s].astype(pred.dtype)
     d = m * (p - g)
     gx = jnp.minimum(jnp.abs(d[:, :, 1:] - d[:, :, :-1]) * (m[:, :, 1:] * m[:, :, :-1]), hard_max)
     gy = jnp.minimum(jnp.abs(d[:, 1:, :] - d[:, :-1, :]) * (m[:, 1:, :] * m[:, :-1, :]), hard_max)
     count = jnp.sum(m)
-    total = total + jnp.where(count > 0, (jnp.sum(gx) + jnp.sum(gy)) / jnp.maximum(count, 1.0),
-                              0.0)
+    total = total + jnp.where(count > 0, (jnp.sum(gx) + jnp.sum(gy)) / jnp.maximum(count, 1.0), 0.0)
   return total / n_scales
 
 
@@ -58,12 +57,15 @@ def depth_loss(preds, batch, cfg):
   conf = field(preds, "depth_conf").astype(jnp.float32)
   gt, mask = batch["depth"], batch["mask"]
   if pred.shape != gt.shape or conf.shape != gt.shape or mask.shape != gt.shape:
-    raise ValueError(f"depth_loss: shapes pred {pred.shape} conf {conf.shape} gt {gt.shape} "
-                     f"mask {mask.shape} must agree ([S,V,H,W])")
+    raise ValueError(
+      f"depth_loss: shapes pred {pred.shape} conf {conf.shape} gt {gt.shape} "
+      f"mask {mask.shape} must agree ([S,V,H,W])"
+    )
   h, w = gt.shape[-2:]
   pred, conf, gt, mask = (x.reshape(-1, h, w) for x in (pred, conf, gt, mask))
   c, r = confidence_regression(jnp.abs(gt - pred), conf, mask, cfg)
-  out = dict(depth_conf=c, depth_reg=r,
-             depth_grad=gradient_loss(pred, gt, mask, n_scales=cfg.grad_scales))
+  out = dict(
+    depth_conf=c, depth_reg=r, depth_grad=gradient_loss(pred, gt, mask, n_scales=cfg.grad_scales)
+  )
   out["depth"] = out["depth_conf"] + out["depth_reg"] + out["depth_grad"]
   return out

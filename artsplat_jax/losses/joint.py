@@ -41,8 +41,10 @@ def joint_loss(preds, batch, cfg):
   pred = field(preds, "joint_map").astype(jnp.float32)
   gt, fg = batch["joint_map"], batch["mask"]
   if pred.shape != gt.shape or pred.shape[-1] != 11 or fg.shape != gt.shape[:-1]:
-    raise ValueError(f"joint_loss: pred {pred.shape}, GT {gt.shape} must be [S,V,H,W,11] and "
-                     f"mask {fg.shape} [S,V,H,W]")
+    raise ValueError(
+      f"joint_loss: pred {pred.shape}, GT {gt.shape} must be [S,V,H,W,11] and "
+      f"mask {fg.shape} [S,V,H,W]"
+    )
   onehot = gt[..., 0:3]
   rev = fg & (onehot[..., 1] > 0.5)
   pri = fg & (onehot[..., 2] > 0.5)
@@ -57,12 +59,13 @@ def joint_loss(preds, batch, cfg):
   else:
     joint_type = masked_mean(ce, fg)
   out = dict(
-      joint_type=joint_type,
-      joint_axis=masked_mean(axis_l1, rev | pri),
-      joint_pivot=masked_mean(dperp, rev),
-      joint_theta=masked_mean(huber(pred[..., 9] - gt[..., 9], cfg.huber_delta_theta), rev),
-      joint_d=masked_mean(huber(pred[..., 10] - gt[..., 10], cfg.huber_delta_d), pri),
+    joint_type=joint_type,
+    joint_axis=masked_mean(axis_l1, rev | pri),
+    joint_pivot=masked_mean(dperp, rev),
+    joint_theta=masked_mean(huber(pred[..., 9] - gt[..., 9], cfg.huber_delta_theta), rev),
+    joint_d=masked_mean(huber(pred[..., 10] - gt[..., 10], cfg.huber_delta_d), pri),
   )
-  out["joint"] = sum(out[k] for k in ("joint_type", "joint_axis", "joint_pivot", "joint_theta",
-                                      "joint_d"))
+  out["joint"] = sum(
+    out[k] for k in ("joint_type", "joint_axis", "joint_pivot", "joint_theta", "joint_d")
+  )
   return out

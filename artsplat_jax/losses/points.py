@@ -31,10 +31,15 @@ def point_map_normals(points, mask):
   degenerate (zero normals have zero gradient, never NaN).
   """
   c = points[:, 1:-1, 1:-1]
-  nb = dict(up=points[:, :-2, 1:-1], left=points[:, 1:-1, :-2], down=points[:, 2:, 1:-1],
-            right=points[:, 1:-1, 2:])
-  mb = dict(up=mask[:, :-2, 1:-1], left=mask[:, 1:-1, :-2], down=mask[:, 2:, 1:-1],
-            right=mask[:, 1:-1, 2:])
+  nb = dict(
+    up=points[:, :-2, 1:-1],
+    left=points[:, 1:-1, :-2],
+    down=points[:, 2:, 1:-1],
+    right=points[:, 1:-1, 2:],
+  )
+  mb = dict(
+    up=mask[:, :-2, 1:-1], left=mask[:, 1:-1, :-2], down=mask[:, 2:, 1:-1], right=mask[:, 1:-1, 2:]
+  )
   mc = mask[:, 1:-1, 1:-1]
   normals, valid = [], []
   for a, b in (("up", "left"), ("left", "down"), ("down", "right"), ("right", "up")):
@@ -49,7 +54,7 @@ def normal_loss(pred, gt, mask, n_scales=3):
   normal is valid. pred, gt: [N, H, W, 3]; mask [N, H, W] bool. -> []."""
   total = 0.0
   for k in range(n_scales):
-    s = 2 ** k
+    s = 2**k
     p, g, m = pred[:, ::s, ::s], gt[:, ::s, ::s], mask[:, ::s, ::s]
     if min(p.shape[1:3]) < 3:
       break
@@ -74,20 +79,27 @@ def points_loss(preds, batch, cfg):
   pred = field(preds, "world_points")
   conf = field(preds, "world_points_conf")
   if pred is None or conf is None:
-    raise ValueError("points_loss: the predictions have no world_points; loss.weights.points > 0 "
-                     "needs the point head (model.overrides.use_point_head=True)")
+    raise ValueError(
+      "points_loss: the predictions have no world_points; loss.weights.points > 0 "
+      "needs the point head (model.overrides.use_point_head=True)"
+    )
   pred, conf = pred.astype(jnp.float32), conf.astype(jnp.float32)
   gt, mask = batch["points"], batch["mask"]
   if pred.shape != gt.shape or conf.shape != mask.shape or mask.shape != gt.shape[:-1]:
-    raise ValueError(f"points_loss: shapes pred {pred.shape} conf {conf.shape} gt {gt.shape} "
-                     f"mask {mask.shape} must agree ([S,V,H,W,3] / [S,V,H,W])")
+    raise ValueError(
+      f"points_loss: shapes pred {pred.shape} conf {conf.shape} gt {gt.shape} "
+      f"mask {mask.shape} must agree ([S,V,H,W,3] / [S,V,H,W])"
+    )
   h, w = mask.shape[-2:]
   pred, gt = pred.reshape(-1, h, w, 3), gt.reshape(-1, h, w, 3)
   conf, mask = conf.reshape(-1, h, w), mask.reshape(-1, h, w)
   # safe norm: the residual is exactly 0 on background pixels, where a plain sqrt has an
   # infinite derivative (they are masked out of the mean, but 0 · inf is NaN).
   c, r = confidence_regression(safe_norm(gt - pred), conf, mask, cfg)
-  out = dict(points_conf=c, points_reg=r,
-             points_normal=normal_loss(pred, gt, mask, n_scales=cfg.normal_scales))
+  out = dict(
+    points_conf=c,
+    points_reg=r,
+    points_normal=normal_loss(pred, gt, mask, n_scales=cfg.normal_scales),
+  )
   out["points"] = out["points_conf"] + out["points_reg"] + out["points_normal"]
   return out

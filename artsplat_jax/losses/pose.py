@@ -47,9 +47,12 @@ def pose_loss(preds, batch, cfg):
   l_r = jnp.mean(diff[..., 3:7], axis=(1, 2, 3))
   l_fl = jnp.mean(diff[..., 7:9], axis=(1, 2, 3))
   valid = jnp.sum(batch["mask"][0, 0]) > cfg.min_valid_pixels
+
   def stages(x):
     return jnp.where(valid, jnp.sum(decay * x) / n_stages, 0.0)
+
   out = dict(pose_T=stages(l_t), pose_R=stages(l_r), pose_FL=stages(l_fl))
-  out["pose"] = (cfg.weight_T * out["pose_T"] + cfg.weight_R * out["pose_R"]
-                 + cfg.weight_FL * out["pose_FL"])
+  out["pose"] = (
+    cfg.weight_T * out["pose_T"] + cfg.weight_R * out["pose_R"] + cfg.weight_FL * out["pose_FL"]
+  )
   return out

@@ -58,13 +58,22 @@ def render_states(preds, batch, cfg):
   out = []
   overflow = jnp.zeros((), bool)
   for s in range(n_states):
-    means, quats = gaussians_to_state(g.means, g.quats, jmap, batch["part"], batch["mask"],
-                                      batch["joint_type"], s)
+    means, quats = gaussians_to_state(
+      g.means, g.quats, jmap, batch["part"], batch["mask"], batch["joint_type"], s
+    )
     flat = lambda x, tail: sub(x).reshape((-1,) + tail)
-    res = render_views(flat(means, (3,)), flat(quats, (4,)), flat(g.scales, (3,)),
-                       sub(g.opacities).reshape(-1), flat(g.sh, g.sh.shape[-2:]),
-                       to_homogeneous(extri[s]), vggt_to_pixel_center_K(intri[s]), h, w,
-                       background=bg)
+    res = render_views(
+      flat(means, (3,)),
+      flat(quats, (4,)),
+      flat(g.scales, (3,)),
+      sub(g.opacities).reshape(-1),
+      flat(g.sh, g.sh.shape[-2:]),
+      to_homogeneous(extri[s]),
+      vggt_to_pixel_center_K(intri[s]),
+      h,
+      w,
+      background=bg,
+    )
     out.append(res.color)
     overflow = overflow | jnp.any(res.overflow)
   return jnp.stack(out), overflow
@@ -74,7 +83,8 @@ def render_loss(preds, batch, cfg, lpips_params=None):
   """Stage-2 rendering loss of one example. Returns dict: rgb_mse, rgb_lpips, rgb."""
   rendered, overflow = render_states(preds, batch, cfg)
   h, w = rendered.shape[-3:-1]
-  out = rgb_loss(rendered.reshape(-1, h, w, 3), batch["images"].reshape(-1, h, w, 3), cfg,
-                 lpips_params)
+  out = rgb_loss(
+    rendered.reshape(-1, h, w, 3), batch["images"].reshape(-1, h, w, 3), cfg, lpips_params
+  )
   out["rgb_overflow"] = overflow.astype(jnp.float32)
   return out

@@ -26,9 +26,11 @@ def smooth_loss(preds, batch, cfg):
   if cfg.get("channels") is not None:
     j = j[..., jnp.asarray(tuple(cfg.channels))]
   part = jnp.where(batch["mask"], batch["part"], -1)
+
   def pairs(a, b, pa, pb):
     same = ((pa == pb) & (pa >= 0)).astype(jnp.float32)
     return jnp.sum(same * jnp.sum(jnp.abs(a - b), axis=-1)), jnp.sum(same)
+
   sx, nx = pairs(j[..., :, 1:, :], j[..., :, :-1, :], part[..., :, 1:], part[..., :, :-1])
   sy, ny = pairs(j[..., 1:, :, :], j[..., :-1, :, :], part[..., 1:, :], part[..., :-1, :])
   return dict(smooth=(sx + sy) / jnp.maximum(nx + ny, 1.0))

@@ -37,29 +37,50 @@ class Aggregator(nnx.Module):
     pdt = as_dtype(cfg.param_dtype)
     self.cfg = cfg
     if cfg.patch_embed == "conv":
-      self.patch_embed = PatchEmbed(cfg.patch_size, 3, C, rngs=rngs, dtype=cfg.dtype,
-                                    param_dtype=cfg.param_dtype)
+      self.patch_embed = PatchEmbed(
+        cfg.patch_size, 3, C, rngs=rngs, dtype=cfg.dtype, param_dtype=cfg.param_dtype
+      )
     else:
       self.patch_embed = DinoV2(
-          patch=cfg.patch_size, dim=C, depth=cfg.dino_depth, num_heads=cfg.dino_num_heads,
-          mlp_ratio=cfg.dino_mlp_ratio, num_register_tokens=cfg.dino_num_register_tokens,
-          pos_grid=cfg.dino_pos_grid, rngs=rngs,
-          lora_rank=cfg.lora_rank if cfg.lora_dino else 0, lora_alpha=cfg.lora_alpha,
-          dtype=cfg.dtype, param_dtype=cfg.param_dtype, remat=cfg.remat,
-          q_chunk=cfg.attn_q_chunk)
+        patch=cfg.patch_size,
+        dim=C,
+        depth=cfg.dino_depth,
+        num_heads=cfg.dino_num_heads,
+        mlp_ratio=cfg.dino_mlp_ratio,
+        num_register_tokens=cfg.dino_num_register_tokens,
+        pos_grid=cfg.dino_pos_grid,
+        rngs=rngs,
+        lora_rank=cfg.lora_rank if cfg.lora_dino else 0,
+        lora_alpha=cfg.lora_alpha,
+        dtype=cfg.dtype,
+        param_dtype=cfg.param_dtype,
+        remat=cfg.remat,
+        q_chunk=cfg.attn_q_chunk,
+      )
     # VGGT initialises both special-token tables N(0, 1e-6²).
     self.camera_token = nnx.Param(trunc_normal(rngs.params(), (1, 2, 1, C), 1e-6, pdt))
     self.register_token = nnx.Param(
-        trunc_normal(rngs.params(), (1, 2, cfg.num_register_tokens, C), 1e-6, pdt))
+      trunc_normal(rngs.params(), (1, 2, cfg.num_register_tokens, C), 1e-6, pdt)
+    )
     if cfg.use_state_tokens:
-      self.state_token = nnx.Param(trunc_normal(rngs.params(), (cfg.max_states, C),
-                                                cfg.state_token_init_std, pdt))
+      self.state_token = nnx.Param(
+        trunc_normal(rngs.params(), (cfg.max_states, C), cfg.state_token_init_std, pdt)
+      )
     else:
       self.state_token = None
-    blk = dict(rngs=rngs, mlp_ratio=cfg.mlp_ratio, norm_eps=1e-5, init_values=cfg.init_values,
-               qk_norm=cfg.qk_norm, rope_freq=cfg.rope_freq, lora_rank=cfg.lora_rank,
-               lora_alpha=cfg.lora_alpha, dtype=cfg.dtype, param_dtype=cfg.param_dtype,
-               q_chunk=cfg.attn_q_chunk)
+    blk = dict(
+      rngs=rngs,
+      mlp_ratio=cfg.mlp_ratio,
+      norm_eps=1e-5,
+      init_values=cfg.init_values,
+      qk_norm=cfg.qk_norm,
+      rope_freq=cfg.rope_freq,
+      lora_rank=cfg.lora_rank,
+      lora_alpha=cfg.lora_alpha,
+      dtype=cfg.dtype,
+      param_dtype=cfg.param_dtype,
+      q_chunk=cfg.attn_q_chunk,
+    )
     self.frame_blocks = nnx.List([Block(C, cfg.num_heads, **blk) for _ in range(cfg.depth)])
     self.global_blocks = nnx.List([Block(C, cfg.num_heads, **blk) for _ in range(cfg.depth)])
 
@@ -72,24 +93,24 @@ class Aggregator(nnx.Module):
     mean = jnp.asarray(IMAGENET_MEAN, jnp.float32)
     std = jnp.asarray(IMAGENET_STD, jnp.float32)
     x = (images.astype(jnp.float32) - mean) / std
-    patches = self.patch_embed(x).astype(jnp.float32)                 # [N, h·w, C]
+    patches = self.patch_embed(x).astype(jnp.float32)  # [N, h·w, C]
     C = patches.shape[-1]
     h, w = H // cfg.patch_size, W // cfg.patch_size
 
     # Frame 0 takes table index 0, all others index 1.
-    first = (np.arange(N) == 0)
-    cam = self.camera_token[...].astype(jnp.float32)[0]               # [2, 1, C]
-    reg = self.register_token[...].astype(jnp.float32)[0]             # [2, R, C]
+    first = np.arange(N) == 0
+    cam = self.camera_token[...].astype(jnp.float32)[0]  # [2, 1, C]
+    reg = self.register_token[...].astype(jnp.float32)[0]  # [2, R, C]
     sel = jnp.asarray(np.where(first, 0, 1))
     parts = [cam[sel]]
     if self.state_token is not None:
       state_idx = jnp.asarray(np.arange(N) // V)
       parts.append(self.state_token[...].astype(jnp.float32)[state_idx][:, None, :])
     parts += [reg[sel], patches]
-    tokens = jnp.concatenate(parts, axis=1)                           # [N, P, C]
+    tokens = jnp.concatenate(parts, axis=1)  # [N, P, C]
     P = tokens.shape[1]
-    pos = rope_positions(h, w, cfg.num_special_tokens)                # [P, 2]
-    pos_global = np.tile(pos, (N, 1))                                 # [N·P, 2]
+    pos = rope_positions(h, w, cfg.num_special_tokens)  # [P, 2]
+    pos_global = np.tile(pos, (N, 1))  # [N·P, 2]
 
     if cfg.remat:
       return self._scan_layers(tokens, pos, pos_global)

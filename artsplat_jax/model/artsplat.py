@@ -32,6 +32,7 @@ from artsplat_jax.model.layers import AbstractRngs, NumpyRngs
 class Gaussians:
   """Per-pixel activated Gaussians, leading [S, V, H, W]. quats wxyz; scales are std devs in
   normalized world units; sh [.., K, 3] with K = (deg+1)² (AnySplat's sh_mask applied)."""
+
   means: jnp.ndarray
   quats: jnp.ndarray
   scales: jnp.ndarray
@@ -51,6 +52,7 @@ class Predictions:
   from VGGT's point head; aggregator layer outputs `tokens` [L,S,V,P,2C] with
   `return_tokens=True`.
   """
+
   pose_enc: jnp.ndarray
   pose_enc_list: jnp.ndarray
   extrinsics: jnp.ndarray
@@ -99,17 +101,34 @@ class ArtSplat(nnx.Module):
   def __init__(self, cfg: ModelConfig, *, rngs: nnx.Rngs):
     self.cfg = cfg
     self.aggregator = Aggregator(cfg, rngs=rngs)
-    self.camera_head = CameraHead(dim_in=cfg.token_dim, trunk_depth=cfg.camera_trunk_depth,
-                                  num_heads=cfg.camera_num_heads, mlp_ratio=cfg.mlp_ratio,
-                                  init_values=cfg.init_values, rngs=rngs, dtype=cfg.head_dtype,
-                                  param_dtype=cfg.param_dtype, remat=cfg.remat)
+    self.camera_head = CameraHead(
+      dim_in=cfg.token_dim,
+      trunk_depth=cfg.camera_trunk_depth,
+      num_heads=cfg.camera_num_heads,
+      mlp_ratio=cfg.mlp_ratio,
+      init_values=cfg.init_values,
+      rngs=rngs,
+      dtype=cfg.head_dtype,
+      param_dtype=cfg.param_dtype,
+      remat=cfg.remat,
+    )
     self.depth_head = dpt_head_from_cfg(cfg, 2, cfg.depth_head_features_2, rngs)
-    self.point_head = (dpt_head_from_cfg(cfg, 4, cfg.depth_head_features_2, rngs)
-                       if cfg.use_point_head else None)
+    self.point_head = (
+      dpt_head_from_cfg(cfg, 4, cfg.depth_head_features_2, rngs) if cfg.use_point_head else None
+    )
     self.gaussian_param_head = GaussianHead(cfg, rngs=rngs) if cfg.use_gaussian_head else None
-    self.csa = (CrossStateAttention(cfg.token_dim, cfg.csa_num_heads, mlp_ratio=cfg.csa_mlp_ratio,
-                                    rngs=rngs, dtype=cfg.head_dtype, param_dtype=cfg.param_dtype)
-                if cfg.use_csa else None)
+    self.csa = (
+      CrossStateAttention(
+        cfg.token_dim,
+        cfg.csa_num_heads,
+        mlp_ratio=cfg.csa_mlp_ratio,
+        rngs=rngs,
+        dtype=cfg.head_dtype,
+        param_dtype=cfg.param_dtype,
+      )
+      if cfg.use_csa
+      else None
+    )
     self.joint_head = JointHead(cfg, rngs=rngs) if cfg.use_joint_head else None
 
   def __call__(self, images, return_tokens: bool = False) -> Predictions:
@@ -117,10 +136,10 @@ class ArtSplat(nnx.Module):
     S, V, H, W, _ = images.shape
     N = S * V
     flat = images.reshape(N, H, W, 3).astype(jnp.float32)
-    tokens = self.aggregator(flat, num_states=S)                    # L × [N, P, 2C]
+    tokens = self.aggregator(flat, num_states=S)  # L × [N, P, 2C]
     ps = cfg.num_special_tokens
 
-    enc_list = self.camera_head(tokens[-1][:, 0], cfg.camera_iterations)   # [T, N, 9]
+    enc_list = self.camera_head(tokens[-1][:, 0], cfg.camera_iterations)  # [T, N, 9]
     extri, intri = pose_encoding_to_extri_intri(enc_list[-1], H, W)
     # Heads see only the layers they read ({index: [N, P, 2C]}), mapped over frame chunks.
     tok = {i: tokens[i] for i in cfg.intermediate_layer_idx}
@@ -131,7 +150,7 @@ class ArtSplat(nnx.Module):
 
     depth_raw = dense(self.depth_head, lambda m, t: m(t, ps, H, W), tok)
     depth, depth_conf = activate_depth(depth_raw)
-    points = unproject_depth(depth, extri, intri)                   # [N, H, W, 3]
+    points = unproject_depth(depth, extri, intri)  # [N, H, W, 3]
 
     def sv(x):
       return None if x is None else x.reshape((S, V) + x.shape[1:])
@@ -144,35 +163,53 @@ class ArtSplat(nnx.Module):
     if self.gaussian_param_head is not None:
       raw = dense(self.gaussian_param_head, lambda m, t, im: m(t, im, ps), tok, flat)
       g_raw, merge, act = self.gaussian_param_head.outputs(raw)
-      gauss = Gaussians(means=sv(points), quats=sv(act["quats"]), scales=sv(act["scales"]),
-                        opacities=sv(act["opacities"]), sh=sv(act["sh"]))
+      gauss = Gaussians(
+        means=sv(points),
+        quats=sv(act["quats"]),
+        scales=sv(act["scales"]),
+        opacities=sv(act["opacities"]),
+        sh=sv(act["sh"]),
+      )
 
     joint = None
     if self.joint_head is not None:
       c_inv = c_var = None
       if cfg.use_state_tokens and cfg.joint_head_mode == "dual":
         last = tokens[-1].reshape(S, V, -1, tokens[-1].shape[-1])
-        z = jnp.mean(last[:, :, 1], axis=1)                         # [S, 2C] state-token outputs
+        z = jnp.mean(last[:, :, 1], axis=1)  # [S, 2C] state-token outputs
         if self.csa is not None:
           z = self.csa(z, last[:, :, ps:].reshape(S, -1, last.shape[-1]))
         c_inv = jnp.broadcast_to(jnp.mean(z, axis=0), (N, z.shape[-1]))
-        c_var = jnp.repeat(z, V, axis=0)                            # frame n -> state n // V
+        c_var = jnp.repeat(z, V, axis=0)  # frame n -> state n // V
       jp = jax.lax.stop_gradient(points) if cfg.joint_points_stop_grad else points
       if c_inv is None:
         joint = dense(self.joint_head, lambda m, t, p: m(t, p, ps), tok, jp)
       else:
-        joint = dense(self.joint_head, lambda m, t, p, ci, cv: m(t, p, ps, ci, cv),
-                      tok, jp, c_inv, c_var)
+        joint = dense(
+          self.joint_head, lambda m, t, p, ci, cv: m(t, p, ps, ci, cv), tok, jp, c_inv, c_var
+        )
       joint = sv(joint)
 
     return Predictions(
-        pose_enc=sv(enc_list[-1]),
-        pose_enc_list=enc_list.reshape((enc_list.shape[0], S, V, 9)),
-        extrinsics=sv(extri), intrinsics=sv(intri), depth=sv(depth), depth_conf=sv(depth_conf),
-        points=sv(points), gaussians_raw=sv(g_raw), merge_conf=sv(merge), gaussians=gauss,
-        joint_map=joint, world_points=sv(wp), world_points_conf=sv(wpc),
-        tokens=(jnp.stack(tokens).reshape((len(tokens), S, V) + tokens[0].shape[1:])
-                if return_tokens else None))
+      pose_enc=sv(enc_list[-1]),
+      pose_enc_list=enc_list.reshape((enc_list.shape[0], S, V, 9)),
+      extrinsics=sv(extri),
+      intrinsics=sv(intri),
+      depth=sv(depth),
+      depth_conf=sv(depth_conf),
+      points=sv(points),
+      gaussians_raw=sv(g_raw),
+      merge_conf=sv(merge),
+      gaussians=gauss,
+      joint_map=joint,
+      world_points=sv(wp),
+      world_points_conf=sv(wpc),
+      tokens=(
+        jnp.stack(tokens).reshape((len(tokens), S, V) + tokens[0].shape[1:])
+        if return_tokens
+        else None
+      ),
+    )
 
 
 # ------------------------------------------------------------------ functional API

@@ -47,8 +47,8 @@ IMPLEMENTATIONS = ("reference", "blockwise", "cudnn", "splash")
 # and 2,058-row blocks at 8,232. Several groups per block only for short sequences: 2 groups x
 # 2,088 rows took 213 ms against 121 ms for one, while frame attention (128 groups x 261 rows)
 # took 32 ms with 8 groups per block (2 MB), 43 ms with 1 and 64 ms with all 128.
-DEFAULT_BLOCK_BYTES = 72 * 2 ** 20
-GROUP_BLOCK_BYTES = 4 * 2 ** 20
+DEFAULT_BLOCK_BYTES = 72 * 2**20
+GROUP_BLOCK_BYTES = 4 * 2**20
 # The backward holds ~4 block-sized fp32 arrays (p, dP, dS and a cast) where the forward holds
 # 2: its budgets are the forward's divided by this, for memory (speed measured alike: 2,088
 # tokens, value + grad, 463 ms by default = forward 2,088 rows, backward 1,044; 460 ms with
@@ -77,9 +77,14 @@ def _largest_divisor_at_most(n: int, cap: int) -> int:
   return 1
 
 
-def attention_blocks(groups: int, tq: int, tk: int, block_bytes: int = DEFAULT_BLOCK_BYTES,
-                     max_rows: int = 0,
-                     group_bytes: int = GROUP_BLOCK_BYTES) -> Tuple[int, int]:
+def attention_blocks(
+  groups: int,
+  tq: int,
+  tk: int,
+  block_bytes: int = DEFAULT_BLOCK_BYTES,
+  max_rows: int = 0,
+  group_bytes: int = GROUP_BLOCK_BYTES,
+) -> Tuple[int, int]:
   """(groups per block, query rows per block) for the blockwise attention.
 
   The fp32 logits of one group's block, bq·tk·4 bytes, stay within `block_bytes` (one row is the
@@ -89,8 +94,13 @@ def attention_blocks(groups: int, tq: int, tk: int, block_bytes: int = DEFAULT_B
   divide `groups` and keep gb·tq·tk·4 within min(`group_bytes`, `block_bytes`). Nothing is
   ever padded; everything within budget is one block (no loop).
   """
-  for name, val in (("groups", groups), ("tq", tq), ("tk", tk), ("block_bytes", block_bytes),
-                    ("group_bytes", group_bytes)):
+  for name, val in (
+    ("groups", groups),
+    ("tq", tq),
+    ("tk", tk),
+    ("block_bytes", block_bytes),
+    ("group_bytes", group_bytes),
+  ):
     if int(val) < 1:
       raise ValueError(f"attention_blocks: {name} must be >= 1, got {val}")
   row_bytes = 4 * tk
@@ -144,7 +154,7 @@ def _bwd_block(qb, kb, vb, mb, dob, msb, lb, deltab, scale):
   dp = jnp.einsum("gqd,gkd->gqk", dob, vb, preferred_element_type=jnp.float32)
   ds = p * (dp - deltab[..., None]) * scale
   if mb is not None:
-    ds = jnp.where(mb, ds, 0.0)    # the reference's where() passes no gradient to masked logits
+    ds = jnp.where(mb, ds, 0.0)  # the reference's where() passes no gradient to masked logits
   ds = ds.astype(dt)
   dq = jnp.einsum("gqk,gkd->gqd", ds, kb, preferred_element_type=jnp.float32)
   dk = jnp.einsum("gqk,gqd->gkd", ds, qb, preferred_element_type=jnp.float32)
@@ -189,24 +199,28 @@ def _blockwise_fwd_impl(qg, kg, vg, mg, gb, bq):
   G, Tq = qg.shape[:2]
   outs = []
   for start, rows, n in _row_segments(Tq, bq):
+
     def group_block(a, start=start, rows=rows, n=n):
       qb, kb, vb, mb = a
       xs = (_rows(qb, start, rows, n), None if mb is None else _mask_rows(mb, start, rows, n))
       res = _maybe_map(lambda x: _fwd_block(x[0], kb, vb, x[1], scale), xs, n)
       return tuple(_unrows(r) for r in res)
+
     xs = tuple(None if x is None else _split_groups(x, gb) for x in (qg, kg, vg, mg))
     res = _maybe_map(group_block, xs, G // gb)
     outs.append(tuple(r.reshape((G,) + r.shape[2:]) for r in res))
-  return tuple(jnp.concatenate(parts, axis=1) if len(parts) > 1 else parts[0]
-               for parts in zip(*outs))
+  return tuple(
+    jnp.concatenate(parts, axis=1) if len(parts) > 1 else parts[0] for parts in zip(*outs)
+  )
 
 
 def _blockwise_bwd_impl(qg, kg, vg, mg, og, msg, lg, dog, gb, bq):
   scale = 1.0 / math.sqrt(qg.shape[-1])
   G, Tq = qg.shape[:2]
-  delta = jnp.sum(dog.astype(jnp.float32) * og.astype(jnp.float32), axis=-1)    # [G, Tq]
+  delta = jnp.sum(dog.astype(jnp.float32) * og.astype(jnp.float32), axis=-1)  # [G, Tq]
   dqs, dk, dv = [], 0.0, 0.0
   for start, rows, n in _row_segments(Tq, bq):
+
     def group_block(a, start=start, rows=rows, n=n):
       qb, kb, vb, mb, dob, msb, lb, deltab = a
       xs = tuple(_rows(x, start, rows, n) for x in (qb, dob, msb, lb, deltab))
@@ -224,8 +238,10 @@ def _blockwise_bwd_impl(qg, kg, vg, mg, og, msg, lg, dog, gb, bq):
       else:
         (dkb, dvb), dq = jax.lax.scan(step, (zero, zero), xs)
       return _unrows(dq), dkb, dvb
-    xs = tuple(None if x is None else _split_groups(x, gb)
-               for x in (qg, kg, vg, mg, dog, msg, lg, delta))
+
+    xs = tuple(
+      None if x is None else _split_groups(x, gb) for x in (qg, kg, vg, mg, dog, msg, lg, delta)
+    )
     dq, dkp, dvp = _maybe_map(group_block, xs, G // gb)
     dqs.append(dq.reshape((G,) + dq.shape[2:]))
     dk = dk + dkp.reshape(kg.shape)
@@ -255,8 +271,16 @@ def _blockwise_bwd(blocks, res, do):
 _blockwise.defvjp(_blockwise_fwd, _blockwise_bwd)
 
 
-def attention_blockwise(q, k, v, *, mask=None, block_bytes: int = DEFAULT_BLOCK_BYTES,
-                        max_rows: int = 0, group_bytes: int = GROUP_BLOCK_BYTES):
+def attention_blockwise(
+  q,
+  k,
+  v,
+  *,
+  mask=None,
+  block_bytes: int = DEFAULT_BLOCK_BYTES,
+  max_rows: int = 0,
+  group_bytes: int = GROUP_BLOCK_BYTES,
+):
   """The reference's function over logits blocks chosen by `attention_blocks(block_bytes,
   max_rows, group_bytes)` (module docstring); the backward's blocks use both budgets divided by
   BWD_BUDGET_DIVISOR. Values and gradients (q, k, v) match `attention_reference` to fp32
@@ -265,26 +289,38 @@ def attention_blockwise(q, k, v, *, mask=None, block_bytes: int = DEFAULT_BLOCK_
   B, h, Tq, d = q.shape
   Tk = k.shape[2]
   G = B * h
-  blocks = (attention_blocks(G, Tq, Tk, block_bytes, max_rows, group_bytes),
-            attention_blocks(G, Tq, Tk, max(1, block_bytes // BWD_BUDGET_DIVISOR), max_rows,
-                             max(1, group_bytes // BWD_BUDGET_DIVISOR)))
+  blocks = (
+    attention_blocks(G, Tq, Tk, block_bytes, max_rows, group_bytes),
+    attention_blocks(
+      G,
+      Tq,
+      Tk,
+      max(1, block_bytes // BWD_BUDGET_DIVISOR),
+      max_rows,
+      max(1, group_bytes // BWD_BUDGET_DIVISOR),
+    ),
+  )
   mg = None
   if mask is not None:
     m = jnp.asarray(mask)
     m = m.reshape((1,) * (4 - m.ndim) + m.shape)
-    m = jnp.broadcast_to(m, (B, h, m.shape[2], Tk))   # rows stay 1 when broadcast over queries
+    m = jnp.broadcast_to(m, (B, h, m.shape[2], Tk))  # rows stay 1 when broadcast over queries
     mg = m.reshape(G, m.shape[2], Tk)
-  o = _blockwise(q.reshape(G, Tq, d), k.reshape(G, Tk, d), v.reshape(G, Tk, v.shape[-1]), mg,
-                 blocks)
+  o = _blockwise(
+    q.reshape(G, Tq, d), k.reshape(G, Tk, d), v.reshape(G, Tk, v.shape[-1]), mg, blocks
+  )
   return o.reshape(B, h, Tq, v.shape[-1])
 
 
 # ------------------------------------------------------------------------- platform kernels
 def attention_cudnn(q, k, v, *, mask=None):
   """cuDNN flash attention via jax.nn.dot_product_attention (GPU; bf16/fp16; layout BTNH)."""
-  sw = lambda x: jnp.swapaxes(x, 1, 2)    # noqa: E731  [B, h, T, d] <-> [B, T, h, d]
-  m = None if mask is None else jnp.asarray(mask).reshape(
-      (1,) * (4 - jnp.ndim(mask)) + jnp.shape(mask))
+  sw = lambda x: jnp.swapaxes(x, 1, 2)  # noqa: E731  [B, h, T, d] <-> [B, T, h, d]
+  m = (
+    None
+    if mask is None
+    else jnp.asarray(mask).reshape((1,) * (4 - jnp.ndim(mask)) + jnp.shape(mask))
+  )
   return sw(jax.nn.dot_product_attention(sw(q), sw(k), sw(v), mask=m, implementation="cudnn"))
 
 
@@ -294,22 +330,37 @@ def attention_splash(q, k, v, *, mask=None, interpret: bool = False):
   if mask is not None:
     raise ValueError("attention_splash: dynamic masks are not supported (use blockwise)")
   from jax.experimental.pallas.ops.tpu import splash_attention as sa
+
   B, h, Tq, d = q.shape
   Tk = k.shape[2]
   heads = sa.MultiHeadMask([sa.FullMask((Tq, Tk)) for _ in range(h)])
-  bs = sa.BlockSizes(block_q=min(512, Tq), block_kv=min(512, Tk), block_kv_compute=min(512, Tk),
-                     block_q_dkv=min(512, Tq), block_kv_dkv=min(512, Tk),
-                     block_kv_dkv_compute=min(512, Tk), block_q_dq=min(512, Tq),
-                     block_kv_dq=min(512, Tk))
-  kernel = sa.make_splash_mha(heads, head_shards=1, q_seq_shards=1, block_sizes=bs,
-                              interpret=interpret)
-  scale = 1.0 / math.sqrt(d)    # splash does not scale the logits
+  bs = sa.BlockSizes(
+    block_q=min(512, Tq),
+    block_kv=min(512, Tk),
+    block_kv_compute=min(512, Tk),
+    block_q_dkv=min(512, Tq),
+    block_kv_dkv=min(512, Tk),
+    block_kv_dkv_compute=min(512, Tk),
+    block_q_dq=min(512, Tq),
+    block_kv_dq=min(512, Tk),
+  )
+  kernel = sa.make_splash_mha(
+    heads, head_shards=1, q_seq_shards=1, block_sizes=bs, interpret=interpret
+  )
+  scale = 1.0 / math.sqrt(d)  # splash does not scale the logits
   return jax.vmap(kernel)((q.astype(jnp.float32) * scale).astype(q.dtype), k, v).astype(v.dtype)
 
 
 # ------------------------------------------------------------------------- selection
-def select_attention(platform: str, dtype, head_dim: int, tq: int, tk: int,
-                     has_mask: bool, override: Optional[str] = None) -> str:
+def select_attention(
+  platform: str,
+  dtype,
+  head_dim: int,
+  tq: int,
+  tk: int,
+  has_mask: bool,
+  override: Optional[str] = None,
+) -> str:
   """The implementation for a call: the one place the choice is made.
 
   `override` (else $ARTSPLAT_ATTENTION) forces one of IMPLEMENTATIONS; a platform kernel forced
@@ -320,11 +371,17 @@ def select_attention(platform: str, dtype, head_dim: int, tq: int, tk: int,
   """
   override = override if override is not None else os.environ.get(_ENV, "") or None
   if override is not None and override not in IMPLEMENTATIONS:
-    raise ValueError(f"attention implementation {override!r} (from {'$' + _ENV}) not in "
-                     f"{IMPLEMENTATIONS}")
+    raise ValueError(
+      f"attention implementation {override!r} (from {'$' + _ENV}) not in {IMPLEMENTATIONS}"
+    )
   dt = jnp.dtype(dtype)
-  cudnn_ok = (platform in ("gpu", "cuda", "rocm") and dt in (jnp.bfloat16, jnp.float16)
-              and head_dim <= 128 and head_dim % 8 == 0 and platform != "rocm")
+  cudnn_ok = (
+    platform in ("gpu", "cuda", "rocm")
+    and dt in (jnp.bfloat16, jnp.float16)
+    and head_dim <= 128
+    and head_dim % 8 == 0
+    and platform != "rocm"
+  )
   splash_ok = platform == "tpu" and not has_mask and tq % 128 == 0 and tk % 128 == 0
   if override in ("reference", "blockwise"):
     return override
@@ -341,45 +398,52 @@ def select_attention(platform: str, dtype, head_dim: int, tq: int, tk: int,
 
 def _check_qkv(q, k, v, mask, where):
   if q.ndim != 4 or k.ndim != 4 or v.ndim != 4:
-    raise ValueError(f"{where}: q, k, v must be [B, h, T, d], got {q.shape}, {k.shape}, "
-                     f"{v.shape}")
-  if k.shape != v.shape[:3] + (k.shape[3],) or q.shape[:2] != k.shape[:2] or (
-      q.shape[3] != k.shape[3]):
+    raise ValueError(f"{where}: q, k, v must be [B, h, T, d], got {q.shape}, {k.shape}, {v.shape}")
+  if (
+    k.shape != v.shape[:3] + (k.shape[3],)
+    or q.shape[:2] != k.shape[:2]
+    or (q.shape[3] != k.shape[3])
+  ):
     raise ValueError(f"{where}: incompatible q {q.shape}, k {k.shape}, v {v.shape}")
   if mask is not None:
     try:
       np.broadcast_shapes(jnp.shape(mask), q.shape[:3] + (k.shape[2],))
     except ValueError:
-      raise ValueError(f"{where}: mask {jnp.shape(mask)} does not broadcast to "
-                       f"{q.shape[:3] + (k.shape[2],)}") from None
+      raise ValueError(
+        f"{where}: mask {jnp.shape(mask)} does not broadcast to {q.shape[:3] + (k.shape[2],)}"
+      ) from None
 
 
 def _platform() -> str:
   return jax.default_backend()
 
 
-def dot_product_attention(q, k, v, *, mask=None, q_chunk: int = 0,
-                          implementation: Optional[str] = None):
+def dot_product_attention(
+  q, k, v, *, mask=None, q_chunk: int = 0, implementation: Optional[str] = None
+):
   """Softmax attention (module docstring), implementation from `select_attention` for the
   default backend. `q_chunk` > 0 caps the query rows per block of the blockwise version (the
   logits block is otherwise bounded by DEFAULT_BLOCK_BYTES); other implementations ignore it.
   q [B, h, Tq, d], k/v [B, h, Tk, d] -> [B, h, Tq, d] in v's dtype.
   """
   _check_qkv(q, k, v, mask, "dot_product_attention")
-  impl = select_attention(_platform(), q.dtype, q.shape[-1], q.shape[2], k.shape[2],
-                          mask is not None, implementation)
+  impl = select_attention(
+    _platform(), q.dtype, q.shape[-1], q.shape[2], k.shape[2], mask is not None, implementation
+  )
   if impl == "reference":
     return attention_reference(q, k, v, mask=mask)
   if impl == "cudnn":
     try:
       return attention_cudnn(q, k, v, mask=mask)
-    except (ValueError, NotImplementedError, RuntimeError) as e:   # raised while tracing
-      warnings.warn(f"cuDNN attention unavailable ({e}); using the blockwise XLA version",
-                    stacklevel=2)
+    except (ValueError, NotImplementedError, RuntimeError) as e:  # raised while tracing
+      warnings.warn(
+        f"cuDNN attention unavailable ({e}); using the blockwise XLA version", stacklevel=2
+      )
   elif impl == "splash":
     try:
       return attention_splash(q, k, v, mask=mask)
     except (ValueError, NotImplementedError, RuntimeError, ImportError) as e:
-      warnings.warn(f"splash attention unavailable ({e}); using the blockwise XLA version",
-                    stacklevel=2)
+      warnings.warn(
+        f"splash attention unavailable ({e}); using the blockwise XLA version", stacklevel=2
+      )
   return attention_blockwise(q, k, v, mask=mask, max_rows=q_chunk)

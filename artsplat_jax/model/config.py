@@ -18,16 +18,16 @@ from typing import Tuple
 # LoRA adapters live inside aggregator / DINO Linear layers, so the LoRA rule is the only one
 # that matches a 'lora_' leaf and the others exclude it.
 DEFAULT_GROUP_RULES: Tuple[Tuple[str, str], ...] = (
-    ("lora", r"/lora_[ab]$"),
-    ("dino", r"^aggregator/patch_embed/(?!.*/lora_[ab]$)"),
-    ("state_tokens", r"^aggregator/state_token$"),
-    ("aggregator", r"^aggregator/(?!patch_embed/)(?!state_token$)(?!.*/lora_[ab]$)"),
-    ("camera", r"^camera_head/"),
-    ("depth", r"^depth_head/"),
-    ("point", r"^point_head/"),
-    ("gaussian", r"^gaussian_param_head/"),
-    ("csa", r"^csa/"),
-    ("joint", r"^joint_head/"),
+  ("lora", r"/lora_[ab]$"),
+  ("dino", r"^aggregator/patch_embed/(?!.*/lora_[ab]$)"),
+  ("state_tokens", r"^aggregator/state_token$"),
+  ("aggregator", r"^aggregator/(?!patch_embed/)(?!state_token$)(?!.*/lora_[ab]$)"),
+  ("camera", r"^camera_head/"),
+  ("depth", r"^depth_head/"),
+  ("point", r"^point_head/"),
+  ("gaussian", r"^gaussian_param_head/"),
+  ("csa", r"^csa/"),
+  ("joint", r"^joint_head/"),
 )
 
 ALL_GROUPS = tuple(g for g, _ in DEFAULT_GROUP_RULES)
@@ -44,7 +44,7 @@ class ModelConfig:
   """
 
   # --- images
-  img_size: int = 518           # the resolution the DINO pos-embed table is stored for
+  img_size: int = 518  # the resolution the DINO pos-embed table is stored for
   patch_size: int = 14
   # --- aggregator
   embed_dim: int = 1024
@@ -55,12 +55,12 @@ class ModelConfig:
   qk_norm: bool = True
   rope_freq: float = 100.0
   init_values: float = 0.01
-  patch_embed: str = "dino"     # "dino" (DINOv2 ViT with registers) or "conv"
+  patch_embed: str = "dino"  # "dino" (DINOv2 ViT with registers) or "conv"
   dino_depth: int = 24
   dino_num_heads: int = 16
   dino_mlp_ratio: float = 4.0
   dino_num_register_tokens: int = 4
-  dino_pos_grid: int = 37       # pos_embed is stored for a dino_pos_grid² grid (518/14)
+  dino_pos_grid: int = 37  # pos_embed is stored for a dino_pos_grid² grid (518/14)
   # --- camera head
   camera_trunk_depth: int = 4
   camera_num_heads: int = 16
@@ -69,32 +69,32 @@ class ModelConfig:
   dpt_features: int = 256
   dpt_out_channels: Tuple[int, int, int, int] = (256, 512, 1024, 1024)
   intermediate_layer_idx: Tuple[int, int, int, int] = (4, 11, 17, 23)
-  depth_head_features_2: int = 32   # VGGT's head_features_2 for output_dim <= 50
-  use_point_head: bool = False      # VGGT's point head (AnySplat drops it; needed for VGGT parity)
+  depth_head_features_2: int = 32  # VGGT's head_features_2 for output_dim <= 50
+  use_point_head: bool = False  # VGGT's point head (AnySplat drops it; needed for VGGT parity)
   # --- Gaussian head (AnySplat)
   use_gaussian_head: bool = True
   sh_degree: int = 4
   gs_head_features_2: int = 128
   # --- ArtSplat parts
   use_state_tokens: bool = True
-  max_states: int = 8               # state-token table size: S must be <= max_states
+  max_states: int = 8  # state-token table size: S must be <= max_states
   state_token_init_std: float = 0.02
   use_csa: bool = True
   csa_num_heads: int = 16
   csa_mlp_ratio: float = 4.0
   use_joint_head: bool = True
-  joint_head_mode: str = "dual"     # "dual" (invariant 9 + variant 2, FiLM) or "single" (11)
+  joint_head_mode: str = "dual"  # "dual" (invariant 9 + variant 2, FiLM) or "single" (11)
   joint_head_features_2: int = 32
-  joint_points_stop_grad: bool = True   # point map fed to the joint head carries no gradient
+  joint_points_stop_grad: bool = True  # point map fed to the joint head carries no gradient
   # --- LoRA (on aggregator attention qkv/proj; DINO blocks behind a switch)
   lora_rank: int = 16
   lora_alpha: float = 16.0
   lora_dino: bool = False
   # --- numerics
-  dtype: str = "float32"        # compute dtype of the backbone matmuls ("bfloat16" for mixed)
-  head_dtype: str = "float32"   # compute dtype of the heads (VGGT runs heads in fp32)
+  dtype: str = "float32"  # compute dtype of the backbone matmuls ("bfloat16" for mixed)
+  head_dtype: str = "float32"  # compute dtype of the heads (VGGT runs heads in fp32)
   param_dtype: str = "float32"
-  remat: bool = False           # jax.checkpoint each transformer block (and each head chunk)
+  remat: bool = False  # jax.checkpoint each transformer block (and each head chunk)
   # Dense heads run over frames in chunks of this many (0 = all frames at once). With remat,
   # each chunk is checkpointed, so a training step holds one chunk's full-resolution head
   # activations instead of all N frames' (VGGT's frames_chunk_size, 8).
@@ -116,6 +116,7 @@ class ModelConfig:
 
     def bad(msg):
       raise ValueError(f"ModelConfig: {msg}")
+
     if self.embed_dim % self.num_heads:
       bad(f"embed_dim {self.embed_dim} not divisible by num_heads {self.num_heads}")
     hd = self.embed_dim // self.num_heads
@@ -179,11 +180,22 @@ class ModelConfig:
     LoRA is off by default.
     """
     base = dict(
-        img_size=112, embed_dim=128, depth=4, num_heads=4, patch_embed="conv",
-        camera_trunk_depth=1, camera_num_heads=4, dpt_features=32,
-        dpt_out_channels=(16, 32, 64, 64), intermediate_layer_idx=(0, 1, 2, 3),
-        gs_head_features_2=32, csa_num_heads=4, lora_rank=0, max_states=4,
-        head_frames_chunk=0, trainable_groups=ALL_GROUPS,
+      img_size=112,
+      embed_dim=128,
+      depth=4,
+      num_heads=4,
+      patch_embed="conv",
+      camera_trunk_depth=1,
+      camera_num_heads=4,
+      dpt_features=32,
+      dpt_out_channels=(16, 32, 64, 64),
+      intermediate_layer_idx=(0, 1, 2, 3),
+      gs_head_features_2=32,
+      csa_num_heads=4,
+      lora_rank=0,
+      max_states=4,
+      head_frames_chunk=0,
+      trainable_groups=ALL_GROUPS,
     )
     base.update(overrides)
     return cls(**base)
@@ -197,13 +209,27 @@ class ModelConfig:
     for a 4×4 grid (img_size 56).
     """
     base = dict(
-        img_size=56, embed_dim=64, depth=4, num_heads=4, patch_embed=patch_embed,
-        dino_depth=2, dino_num_heads=4, dino_pos_grid=4, camera_trunk_depth=1,
-        camera_num_heads=4, dpt_features=32, dpt_out_channels=(16, 32, 64, 64),
-        intermediate_layer_idx=(0, 1, 2, 3), use_point_head=True, use_state_tokens=False,
-        use_gaussian_head=False,
-        use_csa=False, gs_head_features_2=32, csa_num_heads=4, lora_rank=0,
-        trainable_groups=ALL_GROUPS,
+      img_size=56,
+      embed_dim=64,
+      depth=4,
+      num_heads=4,
+      patch_embed=patch_embed,
+      dino_depth=2,
+      dino_num_heads=4,
+      dino_pos_grid=4,
+      camera_trunk_depth=1,
+      camera_num_heads=4,
+      dpt_features=32,
+      dpt_out_channels=(16, 32, 64, 64),
+      intermediate_layer_idx=(0, 1, 2, 3),
+      use_point_head=True,
+      use_state_tokens=False,
+      use_gaussian_head=False,
+      use_csa=False,
+      gs_head_features_2=32,
+      csa_num_heads=4,
+      lora_rank=0,
+      trainable_groups=ALL_GROUPS,
     )
     base.update(overrides)
     return cls(**base)
@@ -215,11 +241,24 @@ class ModelConfig:
     (16, 32, 64, 64), Gaussian-head hidden width 16 (= features // 2, see its SOURCE.md), SH
     degree 4, state tokens off (patch tokens start at 5). Only the Gaussian head is pinned."""
     base = dict(
-        img_size=56, embed_dim=64, depth=4, num_heads=4, patch_embed="conv",
-        camera_trunk_depth=1, camera_num_heads=4, dpt_features=32,
-        dpt_out_channels=(16, 32, 64, 64), intermediate_layer_idx=(0, 1, 2, 3),
-        gs_head_features_2=16, sh_degree=4, use_state_tokens=False, use_csa=False,
-        use_joint_head=False, csa_num_heads=4, lora_rank=0, trainable_groups=ALL_GROUPS,
+      img_size=56,
+      embed_dim=64,
+      depth=4,
+      num_heads=4,
+      patch_embed="conv",
+      camera_trunk_depth=1,
+      camera_num_heads=4,
+      dpt_features=32,
+      dpt_out_channels=(16, 32, 64, 64),
+      intermediate_layer_idx=(0, 1, 2, 3),
+      gs_head_features_2=16,
+      sh_degree=4,
+      use_state_tokens=False,
+      use_csa=False,
+      use_joint_head=False,
+      csa_num_heads=4,
+      lora_rank=0,
+      trainable_groups=ALL_GROUPS,
     )
     base.update(overrides)
     return cls(**base)

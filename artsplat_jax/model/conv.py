@@ -26,19 +26,37 @@ def _torch_uniform(key, shape, fan_in, dtype):
 class Conv2d(nnx.Module):
   """2D convolution, symmetric zero padding as PyTorch. x [N, H, W, in] -> [N, H', W', out]."""
 
-  torch_layout = "conv"     # PyTorch stores weight [out, in, kh, kw]
+  torch_layout = "conv"  # PyTorch stores weight [out, in, kh, kw]
 
-  def __init__(self, in_ch: int, out_ch: int, kernel: int, *, rngs: nnx.Rngs, stride: int = 1,
-               padding: int = 0, bias: bool = True, dtype="float32", param_dtype="float32",
-               zero_init: bool = False):
+  def __init__(
+    self,
+    in_ch: int,
+    out_ch: int,
+    kernel: int,
+    *,
+    rngs: nnx.Rngs,
+    stride: int = 1,
+    padding: int = 0,
+    bias: bool = True,
+    dtype="float32",
+    param_dtype="float32",
+    zero_init: bool = False,
+  ):
     pdt = as_dtype(param_dtype)
     fan_in = in_ch * kernel * kernel
     shape = (kernel, kernel, in_ch, out_ch)
-    self.weight = nnx.Param(const(shape, 0.0, pdt) if zero_init
-                            else _torch_uniform(rngs.params(), shape, fan_in, pdt))
-    self.bias = (nnx.Param(const((out_ch,), 0.0, pdt) if zero_init
-                           else _torch_uniform(rngs.params(), (out_ch,), fan_in, pdt))
-                 if bias else None)
+    self.weight = nnx.Param(
+      const(shape, 0.0, pdt) if zero_init else _torch_uniform(rngs.params(), shape, fan_in, pdt)
+    )
+    self.bias = (
+      nnx.Param(
+        const((out_ch,), 0.0, pdt)
+        if zero_init
+        else _torch_uniform(rngs.params(), (out_ch,), fan_in, pdt)
+      )
+      if bias
+      else None
+    )
     self.kernel, self.stride, self.padding = kernel, stride, padding
     self.dtype = as_dtype(dtype)
 
@@ -58,8 +76,12 @@ class Conv2d(nnx.Module):
     else:
       p = self.padding
       y = jax.lax.conv_general_dilated(
-          x, w, window_strides=(self.stride, self.stride), padding=((p, p), (p, p)),
-          dimension_numbers=("NHWC", "HWIO", "NHWC"))
+        x,
+        w,
+        window_strides=(self.stride, self.stride),
+        padding=((p, p), (p, p)),
+        dimension_numbers=("NHWC", "HWIO", "NHWC"),
+      )
     if self.bias is not None:
       y = y + self.bias[...].astype(dt)
     return y
@@ -72,15 +94,24 @@ class ConvTranspose2d(nnx.Module):
   wrong). x [N, h, w, in] -> [N, k·h, k·w, out].
   """
 
-  torch_layout = "convT"    # PyTorch stores weight [in, out, kh, kw]
+  torch_layout = "convT"  # PyTorch stores weight [in, out, kh, kw]
 
-  def __init__(self, in_ch: int, out_ch: int, kernel: int, *, rngs: nnx.Rngs,
-               dtype="float32", param_dtype="float32"):
+  def __init__(
+    self,
+    in_ch: int,
+    out_ch: int,
+    kernel: int,
+    *,
+    rngs: nnx.Rngs,
+    dtype="float32",
+    param_dtype="float32",
+  ):
     pdt = as_dtype(param_dtype)
     # PyTorch computes ConvTranspose fan_in from weight.size(1) * k * k = out * k * k.
     fan_in = out_ch * kernel * kernel
-    self.weight = nnx.Param(_torch_uniform(rngs.params(), (in_ch, kernel, kernel, out_ch),
-                                           fan_in, pdt))
+    self.weight = nnx.Param(
+      _torch_uniform(rngs.params(), (in_ch, kernel, kernel, out_ch), fan_in, pdt)
+    )
     self.bias = nnx.Param(_torch_uniform(rngs.params(), (out_ch,), fan_in, pdt))
     self.kernel = kernel
     self.dtype = as_dtype(dtype)

@@ -15,9 +15,16 @@ from artsplat_jax.model.layers import LayerNorm, Linear, Mlp, dot_product_attent
 
 
 class CrossStateAttention(nnx.Module):
-
-  def __init__(self, dim: int, num_heads: int, *, mlp_ratio: float = 4.0, rngs: nnx.Rngs,
-               dtype="float32", param_dtype="float32"):
+  def __init__(
+    self,
+    dim: int,
+    num_heads: int,
+    *,
+    mlp_ratio: float = 4.0,
+    rngs: nnx.Rngs,
+    dtype="float32",
+    param_dtype="float32",
+  ):
     kw = dict(rngs=rngs, dtype=dtype, param_dtype=param_dtype)
     self.num_heads = num_heads
     self.norm_q = LayerNorm(dim, 1e-5, param_dtype=param_dtype)
@@ -36,14 +43,16 @@ class CrossStateAttention(nnx.Module):
     S, D = z.shape
     T = patches.shape[1]
     h, d = self.num_heads, D // self.num_heads
-    q = self.q(self.norm_q(z)).reshape(S, 1, h, d).transpose(0, 2, 1, 3)        # [S, h, 1, d]
-    kv = self.kv(self.norm_kv(patches.reshape(S * T, D)))                          # [S·T, 2D]
-    k, v = (kv[:, i * D:(i + 1) * D].reshape(1, S * T, h, d).transpose(0, 2, 1, 3)
-            for i in range(2))                                                     # [1, h, S·T, d]
+    q = self.q(self.norm_q(z)).reshape(S, 1, h, d).transpose(0, 2, 1, 3)  # [S, h, 1, d]
+    kv = self.kv(self.norm_kv(patches.reshape(S * T, D)))  # [S·T, 2D]
+    k, v = (
+      kv[:, i * D : (i + 1) * D].reshape(1, S * T, h, d).transpose(0, 2, 1, 3) for i in range(2)
+    )  # [1, h, S·T, d]
     owner = np.repeat(np.arange(S), T)
     mask = jnp.asarray(owner[None, :] != np.arange(S)[:, None])[:, None, None, :]  # [S,1,1,S·T]
-    o = dot_product_attention(q, jnp.broadcast_to(k, (S,) + k.shape[1:]),
-                              jnp.broadcast_to(v, (S,) + v.shape[1:]), mask=mask)
+    o = dot_product_attention(
+      q, jnp.broadcast_to(k, (S,) + k.shape[1:]), jnp.broadcast_to(v, (S,) + v.shape[1:]), mask=mask
+    )
     o = o.transpose(0, 2, 1, 3).reshape(S, D)
     z = z.astype(jnp.float32) + self.proj(o).astype(jnp.float32)
     return z + self.mlp(self.norm2(z)).astype(jnp.float32)

@@ -109,11 +109,22 @@ class Linear(nnx.Module):
   x: [..., in] -> [..., out] in `dtype`.
   """
 
-  torch_layout = "linear"   # PyTorch stores weight [out, in]
+  torch_layout = "linear"  # PyTorch stores weight [out, in]
 
-  def __init__(self, in_features: int, out_features: int, *, rngs: nnx.Rngs, bias: bool = True,
-               lora_rank: int = 0, lora_alpha: float = 16.0, dtype="float32",
-               param_dtype="float32", init_std: float = 0.02, zero_init: bool = False):
+  def __init__(
+    self,
+    in_features: int,
+    out_features: int,
+    *,
+    rngs: nnx.Rngs,
+    bias: bool = True,
+    lora_rank: int = 0,
+    lora_alpha: float = 16.0,
+    dtype="float32",
+    param_dtype="float32",
+    init_std: float = 0.02,
+    zero_init: bool = False,
+  ):
     pdt = as_dtype(param_dtype)
     self.in_features, self.out_features = in_features, out_features
     self.dtype = as_dtype(dtype)
@@ -176,8 +187,16 @@ class LayerScale(nnx.Module):
 class Mlp(nnx.Module):
   """fc1 -> exact GELU -> fc2. [..., in] -> [..., out]."""
 
-  def __init__(self, in_features: int, hidden: int, out_features: int, *, rngs: nnx.Rngs,
-               dtype="float32", param_dtype="float32"):
+  def __init__(
+    self,
+    in_features: int,
+    hidden: int,
+    out_features: int,
+    *,
+    rngs: nnx.Rngs,
+    dtype="float32",
+    param_dtype="float32",
+  ):
     self.fc1 = Linear(in_features, hidden, rngs=rngs, dtype=dtype, param_dtype=param_dtype)
     self.fc2 = Linear(hidden, out_features, rngs=rngs, dtype=dtype, param_dtype=param_dtype)
 
@@ -207,14 +226,14 @@ def apply_rope_2d(x, pos, base: float):
   """
   D = x.shape[-1]
   d = D // 2
-  inv_freq = 1.0 / (base ** (np.arange(0, d, 2, dtype=np.float64) / d))   # [d/2]
+  inv_freq = 1.0 / (base ** (np.arange(0, d, 2, dtype=np.float64) / d))  # [d/2]
 
   def rot1d(t, p):
-    ang = p.astype(np.float64)[:, None] * inv_freq[None, :]                 # [T, d/2]
-    ang = np.concatenate([ang, ang], -1)                                     # [T, d]
+    ang = p.astype(np.float64)[:, None] * inv_freq[None, :]  # [T, d/2]
+    ang = np.concatenate([ang, ang], -1)  # [T, d]
     cos = jnp.asarray(np.cos(ang), x.dtype)
     sin = jnp.asarray(np.sin(ang), x.dtype)
-    t1, t2 = t[..., : d // 2], t[..., d // 2:]
+    t1, t2 = t[..., : d // 2], t[..., d // 2 :]
     rot = jnp.concatenate([-t2, t1], -1)
     return t * cos + rot * sin
 
@@ -228,17 +247,29 @@ class Attention(nnx.Module):
   x [B, T, C] -> [B, T, C]. LoRA (rank > 0) on qkv and proj.
   """
 
-  def __init__(self, dim: int, num_heads: int, *, rngs: nnx.Rngs, qk_norm: bool = False,
-               norm_eps: float = 1e-5, rope_freq: float = 0.0, lora_rank: int = 0,
-               lora_alpha: float = 16.0, dtype="float32", param_dtype="float32",
-               q_chunk: int = 0):
+  def __init__(
+    self,
+    dim: int,
+    num_heads: int,
+    *,
+    rngs: nnx.Rngs,
+    qk_norm: bool = False,
+    norm_eps: float = 1e-5,
+    rope_freq: float = 0.0,
+    lora_rank: int = 0,
+    lora_alpha: float = 16.0,
+    dtype="float32",
+    param_dtype="float32",
+    q_chunk: int = 0,
+  ):
     self.num_heads = num_heads
     self.head_dim = dim // num_heads
     self.rope_freq = float(rope_freq)
     self.q_chunk = q_chunk
     self.dtype = as_dtype(dtype)
-    lin = dict(rngs=rngs, lora_rank=lora_rank, lora_alpha=lora_alpha, dtype=dtype,
-               param_dtype=param_dtype)
+    lin = dict(
+      rngs=rngs, lora_rank=lora_rank, lora_alpha=lora_alpha, dtype=dtype, param_dtype=param_dtype
+    )
     self.qkv = Linear(dim, 3 * dim, **lin)
     if qk_norm:
       self.q_norm = LayerNorm(self.head_dim, norm_eps, param_dtype=param_dtype)
@@ -250,9 +281,9 @@ class Attention(nnx.Module):
   def __call__(self, x, pos=None):
     B, T, C = x.shape
     qkv = self.qkv(x).reshape(B, T, 3, self.num_heads, self.head_dim)
-    q, k, v = (jnp.moveaxis(qkv[:, :, i], 2, 1) for i in range(3))   # [B, h, T, d]
+    q, k, v = (jnp.moveaxis(qkv[:, :, i], 2, 1) for i in range(3))  # [B, h, T, d]
     if self.q_norm is not None:
-      q, k = self.q_norm(q), self.k_norm(k)          # fp32 out, as under autocast
+      q, k = self.q_norm(q), self.k_norm(k)  # fp32 out, as under autocast
     if self.rope_freq > 0 and pos is not None:
       q = apply_rope_2d(q, pos, self.rope_freq)
       k = apply_rope_2d(k, pos, self.rope_freq)
@@ -268,18 +299,40 @@ class Block(nnx.Module):
   x [B, T, C] (fp32 residual stream) -> [B, T, C] fp32.
   """
 
-  def __init__(self, dim: int, num_heads: int, *, rngs: nnx.Rngs, mlp_ratio: float = 4.0,
-               norm_eps: float = 1e-5, init_values: float = 0.01, qk_norm: bool = False,
-               rope_freq: float = 0.0, lora_rank: int = 0, lora_alpha: float = 16.0,
-               dtype="float32", param_dtype="float32", q_chunk: int = 0):
+  def __init__(
+    self,
+    dim: int,
+    num_heads: int,
+    *,
+    rngs: nnx.Rngs,
+    mlp_ratio: float = 4.0,
+    norm_eps: float = 1e-5,
+    init_values: float = 0.01,
+    qk_norm: bool = False,
+    rope_freq: float = 0.0,
+    lora_rank: int = 0,
+    lora_alpha: float = 16.0,
+    dtype="float32",
+    param_dtype="float32",
+    q_chunk: int = 0,
+  ):
     self.norm1 = LayerNorm(dim, norm_eps, param_dtype=param_dtype)
-    self.attn = Attention(dim, num_heads, rngs=rngs, qk_norm=qk_norm, norm_eps=norm_eps,
-                          rope_freq=rope_freq, lora_rank=lora_rank, lora_alpha=lora_alpha,
-                          dtype=dtype, param_dtype=param_dtype, q_chunk=q_chunk)
+    self.attn = Attention(
+      dim,
+      num_heads,
+      rngs=rngs,
+      qk_norm=qk_norm,
+      norm_eps=norm_eps,
+      rope_freq=rope_freq,
+      lora_rank=lora_rank,
+      lora_alpha=lora_alpha,
+      dtype=dtype,
+      param_dtype=param_dtype,
+      q_chunk=q_chunk,
+    )
     self.ls1 = LayerScale(dim, init_values, param_dtype)
     self.norm2 = LayerNorm(dim, norm_eps, param_dtype=param_dtype)
-    self.mlp = Mlp(dim, int(dim * mlp_ratio), dim, rngs=rngs, dtype=dtype,
-                   param_dtype=param_dtype)
+    self.mlp = Mlp(dim, int(dim * mlp_ratio), dim, rngs=rngs, dtype=dtype, param_dtype=param_dtype)
     self.ls2 = LayerScale(dim, init_values, param_dtype)
 
   def __call__(self, x, pos=None):

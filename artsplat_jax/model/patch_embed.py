@@ -19,10 +19,19 @@ from artsplat_jax.model.layers import Block, LayerNorm, as_dtype, call_block, co
 class PatchEmbed(nnx.Module):
   """Conv k = stride = patch -> [N, h·w, C] (PyTorch names: `proj.weight`, `proj.bias`)."""
 
-  def __init__(self, patch: int, in_ch: int, dim: int, *, rngs: nnx.Rngs, dtype="float32",
-               param_dtype="float32"):
-    self.proj = Conv2d(in_ch, dim, patch, stride=patch, rngs=rngs, dtype=dtype,
-                       param_dtype=param_dtype)
+  def __init__(
+    self,
+    patch: int,
+    in_ch: int,
+    dim: int,
+    *,
+    rngs: nnx.Rngs,
+    dtype="float32",
+    param_dtype="float32",
+  ):
+    self.proj = Conv2d(
+      in_ch, dim, patch, stride=patch, rngs=rngs, dtype=dtype, param_dtype=param_dtype
+    )
 
   def __call__(self, x):
     y = self.proj(x)
@@ -90,23 +99,54 @@ class DinoV2(nnx.Module):
   x [N, H, W, 3] (ImageNet-normalized) -> [N, h·w, C].
   """
 
-  def __init__(self, *, patch: int, dim: int, depth: int, num_heads: int, mlp_ratio: float,
-               num_register_tokens: int, pos_grid: int, rngs: nnx.Rngs, lora_rank: int = 0,
-               lora_alpha: float = 16.0, dtype="float32", param_dtype="float32",
-               remat: bool = False, q_chunk: int = 0):
+  def __init__(
+    self,
+    *,
+    patch: int,
+    dim: int,
+    depth: int,
+    num_heads: int,
+    mlp_ratio: float,
+    num_register_tokens: int,
+    pos_grid: int,
+    rngs: nnx.Rngs,
+    lora_rank: int = 0,
+    lora_alpha: float = 16.0,
+    dtype="float32",
+    param_dtype="float32",
+    remat: bool = False,
+    q_chunk: int = 0,
+  ):
     pdt = as_dtype(param_dtype)
     self.patch_embed = PatchEmbed(patch, 3, dim, rngs=rngs, dtype=dtype, param_dtype=param_dtype)
     self.cls_token = nnx.Param(trunc_normal(rngs.params(), (1, 1, dim), 1e-6, pdt))
-    self.pos_embed = nnx.Param(trunc_normal(rngs.params(), (1, 1 + pos_grid * pos_grid, dim),
-                                            0.02, pdt))
-    self.register_tokens = nnx.Param(trunc_normal(rngs.params(), (1, num_register_tokens, dim),
-                                                  1e-6, pdt))
+    self.pos_embed = nnx.Param(
+      trunc_normal(rngs.params(), (1, 1 + pos_grid * pos_grid, dim), 0.02, pdt)
+    )
+    self.register_tokens = nnx.Param(
+      trunc_normal(rngs.params(), (1, num_register_tokens, dim), 1e-6, pdt)
+    )
     self.mask_token = nnx.Param(const((1, dim), 0.0, pdt))
-    self.blocks = nnx.List([
-        Block(dim, num_heads, rngs=rngs, mlp_ratio=mlp_ratio, norm_eps=1e-6, init_values=1.0,
-              qk_norm=False, rope_freq=0.0, lora_rank=lora_rank, lora_alpha=lora_alpha,
-              dtype=dtype, param_dtype=param_dtype, q_chunk=q_chunk)
-        for _ in range(depth)])
+    self.blocks = nnx.List(
+      [
+        Block(
+          dim,
+          num_heads,
+          rngs=rngs,
+          mlp_ratio=mlp_ratio,
+          norm_eps=1e-6,
+          init_values=1.0,
+          qk_norm=False,
+          rope_freq=0.0,
+          lora_rank=lora_rank,
+          lora_alpha=lora_alpha,
+          dtype=dtype,
+          param_dtype=param_dtype,
+          q_chunk=q_chunk,
+        )
+        for _ in range(depth)
+      ]
+    )
     self.norm = LayerNorm(dim, 1e-6, param_dtype=param_dtype)
     self.pos_grid = pos_grid
     self.remat = remat
@@ -115,20 +155,21 @@ class DinoV2(nnx.Module):
     N, H, W, _ = x.shape
     p = self.patch_embed.proj.kernel
     h, w = H // p, W // p
-    tok = self.patch_embed(x).astype(jnp.float32)                  # [N, h·w, C]
+    tok = self.patch_embed(x).astype(jnp.float32)  # [N, h·w, C]
     C = tok.shape[-1]
     pe = self.pos_embed[...].astype(jnp.float32)
     g = self.pos_grid
     patch_pe = resize_pos_embed(pe[0, 1:].reshape(g, g, C), h, w).reshape(1, h * w, C)
     cls = jnp.broadcast_to(self.cls_token[...].astype(jnp.float32) + pe[:, :1], (N, 1, C))
     tok = tok + patch_pe
-    reg = jnp.broadcast_to(self.register_tokens[...].astype(jnp.float32),
-                           (N,) + self.register_tokens.shape[1:])
+    reg = jnp.broadcast_to(
+      self.register_tokens[...].astype(jnp.float32), (N,) + self.register_tokens.shape[1:]
+    )
     tok = jnp.concatenate([cls, reg, tok], axis=1)
     for blk in self.blocks:
       tok = call_block(blk, self.remat, tok)
     tok = self.norm(tok)
-    return tok[:, -h * w:]
+    return tok[:, -h * w :]
 
 
 def pos_grid_for(img_size: int, patch: int) -> int:

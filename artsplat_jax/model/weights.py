@@ -47,28 +47,42 @@ IGNORED_SOURCE_PATTERNS = (r"^track_head\.", r"^encoder\.distill_", r"^distill_"
 @dataclasses.dataclass
 class ConversionReport:
   """What a conversion did. `missing_new` are expected (ArtSplat's new parts keep their init)."""
+
   loaded: List[str]
-  missing: List[str]          # our params without a source that a checkpoint should provide
-  missing_new: List[str]      # our new parts (state tokens, CSA, joint head, LoRA)
-  unexpected: List[str]       # source tensors with no parameter here
-  ignored: List[str]          # source tensors dropped by design (track head, distill copies)
+  missing: List[str]  # our params without a source that a checkpoint should provide
+  missing_new: List[str]  # our new parts (state tokens, CSA, joint head, LoRA)
+  unexpected: List[str]  # source tensors with no parameter here
+  ignored: List[str]  # source tensors dropped by design (track head, distill copies)
 
   def summary(self) -> str:
     def head(xs, n=8):
       return ", ".join(xs[:n]) + (f", ... (+{len(xs) - n})" if len(xs) > n else "")
-    return (f"loaded {len(self.loaded)} tensors; missing {len(self.missing)} [{head(self.missing)}]; "
-            f"new parts kept at init {len(self.missing_new)}; unexpected {len(self.unexpected)} "
-            f"[{head(self.unexpected)}]; ignored {len(self.ignored)}")
+
+    return (
+      f"loaded {len(self.loaded)} tensors; missing {len(self.missing)} [{head(self.missing)}]; "
+      f"new parts kept at init {len(self.missing_new)}; unexpected {len(self.unexpected)} "
+      f"[{head(self.unexpected)}]; ignored {len(self.ignored)}"
+    )
 
 
 # ------------------------------------------------------------------ reading state dicts
-_ST_DTYPES = {"F64": np.float64, "F32": np.float32, "F16": np.float16, "I64": np.int64,
-              "I32": np.int32, "I16": np.int16, "I8": np.int8, "U8": np.uint8, "BOOL": np.bool_}
+_ST_DTYPES = {
+  "F64": np.float64,
+  "F32": np.float32,
+  "F16": np.float16,
+  "I64": np.int64,
+  "I32": np.int32,
+  "I16": np.int16,
+  "I8": np.int8,
+  "U8": np.uint8,
+  "BOOL": np.bool_,
+}
 
 
 def read_safetensors(path) -> Dict[str, np.ndarray]:
   """{name: array} of a .safetensors file, memory-mapped; BF16 via ml_dtypes (no torch)."""
   import ml_dtypes
+
   path = Path(path)
   with open(path, "rb") as f:
     n = _struct.unpack("<Q", f.read(8))[0]
@@ -84,7 +98,7 @@ def read_safetensors(path) -> Dict[str, np.ndarray]:
     if dt is None:
       raise ValueError(f"read_safetensors: {path}: tensor {name!r} has unsupported dtype {code}")
     a, b = info["data_offsets"]
-    out[name] = mm[base + a: base + b].view(dt).reshape(info["shape"])
+    out[name] = mm[base + a : base + b].view(dt).reshape(info["shape"])
   return out
 
 
@@ -104,20 +118,20 @@ def read_state_dict(path) -> Dict[str, np.ndarray]:
     try:
       import torch
     except ImportError as e:
-      raise ValueError(f"read_state_dict: {path} needs torch (not installed); convert it to "
-                       ".safetensors first") from e
+      raise ValueError(
+        f"read_state_dict: {path} needs torch (not installed); convert it to .safetensors first"
+      ) from e
     sd = torch.load(path, map_location="cpu", weights_only=True)
     if isinstance(sd, dict) and "model" in sd and isinstance(sd["model"], dict):
       sd = sd["model"]
-    return {k: v.float().numpy() if v.dtype == torch.bfloat16 else v.numpy()
-            for k, v in sd.items()}
+    return {k: v.float().numpy() if v.dtype == torch.bfloat16 else v.numpy() for k, v in sd.items()}
   raise ValueError(f"read_state_dict: unknown checkpoint format {path.suffix!r} ({path})")
 
 
 def source_to_path(name: str) -> str:
   """PyTorch state-dict name -> our parameter path ('encoder.' prefix stripped)."""
   if name.startswith("encoder."):
-    name = name[len("encoder."):]
+    name = name[len("encoder.") :]
   return name.replace(".", "/")
 
 
@@ -136,8 +150,9 @@ def to_our_layout(arr: np.ndarray, kind: Optional[str]) -> np.ndarray:
   if kind is None:
     return arr
   if arr.ndim != len(_PERMS[kind]):
-    raise ValueError(f"to_our_layout: a {kind} weight needs {len(_PERMS[kind])} dims, got "
-                     f"shape {arr.shape}")
+    raise ValueError(
+      f"to_our_layout: a {kind} weight needs {len(_PERMS[kind])} dims, got shape {arr.shape}"
+    )
   return np.ascontiguousarray(np.transpose(arr, _PERMS[kind]))
 
 
@@ -153,8 +168,14 @@ def _is_new(path: str) -> bool:
   return any(re.search(p, path) for p in NEW_PART_PATTERNS)
 
 
-def convert_state_dict(sources: Sequence[Mapping[str, np.ndarray]], cfg: ModelConfig,
-                       params=None, *, seed: int = 0, strict_shapes: bool = True):
+def convert_state_dict(
+  sources: Sequence[Mapping[str, np.ndarray]],
+  cfg: ModelConfig,
+  params=None,
+  *,
+  seed: int = 0,
+  strict_shapes: bool = True,
+):
   """Map one or more PyTorch state dicts onto ArtSplat params. Later sources override earlier
   ones (pass VGGT-1B then AnySplat). -> (params, ConversionReport).
 
@@ -183,21 +204,28 @@ def convert_state_dict(sources: Sequence[Mapping[str, np.ndarray]], cfg: ModelCo
       kind = kinds.get(path)
       got = layout_shape(np.shape(arr), kind)
       if got != tuple(leaves[i].shape):
-        msg = (f"convert_state_dict: {name!r} -> {path!r}: shape {got} (our layout) "
-               f"!= parameter shape {tuple(leaves[i].shape)}")
+        msg = (
+          f"convert_state_dict: {name!r} -> {path!r}: shape {got} (our layout) "
+          f"!= parameter shape {tuple(leaves[i].shape)}"
+        )
         if strict_shapes:
           raise ValueError(msg)
         unexpected.append(name)
         continue
       val = to_our_layout(np.asarray(arr), kind)
-      leaves[i] = jnp.asarray(val.astype(np.float32) if val.dtype != np.float32 else val,
-                              dtype=leaves[i].dtype)
+      leaves[i] = jnp.asarray(
+        val.astype(np.float32) if val.dtype != np.float32 else val, dtype=leaves[i].dtype
+      )
       loaded.add(path)
   params = jax.tree_util.tree_unflatten(treedef, leaves)
   not_loaded = [p for p in paths if p not in loaded]
   report = ConversionReport(
-      loaded=sorted(loaded), missing=[p for p in not_loaded if not _is_new(p)],
-      missing_new=[p for p in not_loaded if _is_new(p)], unexpected=unexpected, ignored=ignored)
+    loaded=sorted(loaded),
+    missing=[p for p in not_loaded if not _is_new(p)],
+    missing_new=[p for p in not_loaded if _is_new(p)],
+    unexpected=unexpected,
+    ignored=ignored,
+  )
   return params, report
 
 
@@ -231,6 +259,7 @@ def manifest_coverage(manifest: Mapping[str, Sequence[int]], cfg: ModelConfig):
 def save_params(params, directory, cfg: ModelConfig) -> Path:
   """Write params as an orbax checkpoint at `directory/params` and the config as JSON."""
   import orbax.checkpoint as ocp
+
   directory = Path(directory).absolute()
   directory.mkdir(parents=True, exist_ok=True)
   pure = nnx.State(params).to_pure_dict() if not isinstance(params, dict) else params
@@ -248,6 +277,7 @@ def load_config(directory) -> ModelConfig:
 def load_params(directory, cfg: Optional[ModelConfig] = None):
   """Restore (graphdef, params) written by `save_params` (config from the checkpoint if None)."""
   import orbax.checkpoint as ocp
+
   directory = Path(directory).absolute()
   cfg = cfg or load_config(directory)
   graphdef, shapes = abstract_init(cfg)
@@ -265,9 +295,15 @@ def _config_from_arg(arg: str) -> ModelConfig:
     return ModelConfig.full()
   if arg == "tiny":
     return ModelConfig.tiny()
-  if arg == "vggt":   # VGGT-1B itself: no ArtSplat parts, with the point head
-    return ModelConfig.full(use_point_head=True, use_state_tokens=False, use_csa=False,
-                            use_joint_head=False, use_gaussian_head=False, lora_rank=0)
+  if arg == "vggt":  # VGGT-1B itself: no ArtSplat parts, with the point head
+    return ModelConfig.full(
+      use_point_head=True,
+      use_state_tokens=False,
+      use_csa=False,
+      use_joint_head=False,
+      use_gaussian_head=False,
+      lora_rank=0,
+    )
   p = Path(arg)
   if p.exists():
     return ModelConfig(**json.loads(p.read_text()))
@@ -275,16 +311,24 @@ def _config_from_arg(arg: str) -> ModelConfig:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-  ap = argparse.ArgumentParser(prog="artsplat convert-weights",
-                               description="Convert VGGT / AnySplat weights to an ArtSplat orbax "
-                                           "checkpoint.")
-  ap.add_argument("--input", action="append", required=True,
-                  help="state dict (.safetensors / .pt / .npz); repeat: later ones override")
+  ap = argparse.ArgumentParser(
+    prog="artsplat convert-weights",
+    description="Convert VGGT / AnySplat weights to an ArtSplat orbax checkpoint.",
+  )
+  ap.add_argument(
+    "--input",
+    action="append",
+    required=True,
+    help="state dict (.safetensors / .pt / .npz); repeat: later ones override",
+  )
   ap.add_argument("--output", required=True, help="checkpoint directory")
   ap.add_argument("--config", default="full", help="full | tiny | vggt | path to config JSON")
   ap.add_argument("--seed", type=int, default=0, help="init seed of the parts without a source")
-  ap.add_argument("--allow-missing", action="store_true",
-                  help="write even if pretrained parameters (not ArtSplat's new parts) are missing")
+  ap.add_argument(
+    "--allow-missing",
+    action="store_true",
+    help="write even if pretrained parameters (not ArtSplat's new parts) are missing",
+  )
   args = ap.parse_args(argv)
   cfg = _config_from_arg(args.config)
   sources = []
@@ -294,8 +338,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
   params, rep = convert_state_dict(sources, cfg, seed=args.seed)
   print(rep.summary())
   if rep.missing and not args.allow_missing:
-    print("error: pretrained parameters missing (use --allow-missing to write anyway)",
-          file=sys.stderr)
+    print(
+      "error: pretrained parameters missing (use --allow-missing to write anyway)", file=sys.stderr
+    )
     return 2
   out = save_params(params, args.output, cfg)
   print(f"wrote {out}")

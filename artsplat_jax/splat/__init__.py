@@ -16,13 +16,13 @@ projection.project_gaussians, sh.sh_basis / sh_to_color, tiles.bin_instances, co
 """
 
 from artsplat_jax.splat.api import (
-                                       DEFAULT_MAX_ALPHA,
-                                       RenderResult,
-                                       bucket,
-                                       plan_buckets,
-                                       render,
-                                       render_retry,
-                                       render_views,
+  DEFAULT_MAX_ALPHA,
+  RenderResult,
+  bucket,
+  plan_buckets,
+  render,
+  render_retry,
+  render_views,
 )
 from artsplat_jax.splat.backends import Backend, backend_names, get_backend, register_backend
 from artsplat_jax.splat.dense import render_dense
@@ -30,6 +30,21 @@ from artsplat_jax.splat.native import available as native_available
 from artsplat_jax.splat.projection import EPS2D
 from artsplat_jax.splat.sh import sh_basis, sh_to_color
 
-__all__ = ["Backend", "DEFAULT_MAX_ALPHA", "EPS2D", "RenderResult", "backend_names", "bucket",
-           "get_backend", "native_available", "plan_buckets", "register_backend", "render",
-           "render_dense", "render_retry", "render_views", "sh_basis", "sh_to_color"]
+__all__ = [
+  "Backend",
+  "DEFAULT_MAX_ALPHA",
+  "EPS2D",
+  "RenderResult",
+  "backend_names",
+  "bucket",
+  "get_backend",
+  "native_available",
+  "plan_buckets",
+  "register_backend",
+  "render",
+  "render_dense",
+  "render_retry",
+  "render_views",
+  "sh_basis",
+  "sh_to_color",
+]

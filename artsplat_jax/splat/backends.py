@@ -31,57 +31,62 @@ import jax
 
 @dataclasses.dataclass(frozen=True)
 class Backend:
-    """One rasterizer implementation.
+  """One rasterizer implementation.
 
-    name: the `backend=` string. render: the function above. available: () -> bool, may build
-    or load things on first call (cache it). auto_platforms: JAX platforms ("cpu", "gpu",
-    "tpu"; "*" = any) on which "auto" may pick it; priority: higher wins under "auto".
-    unavailable_hint: appended to the error when it is requested but not available.
-    """
-    name: str
-    render: Callable
-    available: Callable[[], bool] = lambda: True
-    auto_platforms: Tuple[str, ...] = ()
-    priority: int = 0
-    unavailable_hint: str = ""
+  name: the `backend=` string. render: the function above. available: () -> bool, may build
+  or load things on first call (cache it). auto_platforms: JAX platforms ("cpu", "gpu",
+  "tpu"; "*" = any) on which "auto" may pick it; priority: higher wins under "auto".
+  unavailable_hint: appended to the error when it is requested but not available.
+  """
+
+  name: str
+  render: Callable
+  available: Callable[[], bool] = lambda: True
+  auto_platforms: Tuple[str, ...] = ()
+  priority: int = 0
+  unavailable_hint: str = ""
 
 
 _REGISTRY: Dict[str, Backend] = {}
 
 
 def register_backend(backend: Backend) -> Backend:
-    """Add (or replace) a backend under `backend.name` ("auto" is reserved)."""
-    if backend.name == "auto":
-        raise ValueError("splat.register_backend: the name 'auto' is reserved")
-    _REGISTRY[backend.name] = backend
-    return backend
+  """Add (or replace) a backend under `backend.name` ("auto" is reserved)."""
+  if backend.name == "auto":
+    raise ValueError("splat.register_backend: the name 'auto' is reserved")
+  _REGISTRY[backend.name] = backend
+  return backend
 
 
 def backend_names() -> Tuple[str, ...]:
-    """Names accepted by `render_views(backend=...)`: "auto" and every registered backend."""
-    return ("auto",) + tuple(_REGISTRY)
+  """Names accepted by `render_views(backend=...)`: "auto" and every registered backend."""
+  return ("auto",) + tuple(_REGISTRY)
 
 
 def get_backend(name: str) -> Backend:
-    """The backend a `backend=` name means ("auto" resolved); ValueError if unknown or
-    unavailable (saying which exist / why)."""
-    if name == "auto":
-        platform = jax.default_backend()
-        for b in sorted(_REGISTRY.values(), key=lambda b: -b.priority):
-            if (platform in b.auto_platforms or "*" in b.auto_platforms) and b.available():
-                return b
-        raise ValueError(f"splat: backend='auto' found no available backend for platform "
-                         f"{platform!r} among {tuple(_REGISTRY)}")
-    if name not in _REGISTRY:
-        raise ValueError(f"splat: backend={name!r}; expected one of {backend_names()}")
-    b = _REGISTRY[name]
-    if not b.available():
-        raise ValueError(f"splat: backend={name!r} requested but it is not available here"
-                         f"{'; ' + b.unavailable_hint if b.unavailable_hint else ''}")
-    return b
+  """The backend a `backend=` name means ("auto" resolved); ValueError if unknown or
+  unavailable (saying which exist / why)."""
+  if name == "auto":
+    platform = jax.default_backend()
+    for b in sorted(_REGISTRY.values(), key=lambda b: -b.priority):
+      if (platform in b.auto_platforms or "*" in b.auto_platforms) and b.available():
+        return b
+    raise ValueError(
+      f"splat: backend='auto' found no available backend for platform "
+      f"{platform!r} among {tuple(_REGISTRY)}"
+    )
+  if name not in _REGISTRY:
+    raise ValueError(f"splat: backend={name!r}; expected one of {backend_names()}")
+  b = _REGISTRY[name]
+  if not b.available():
+    raise ValueError(
+      f"splat: backend={name!r} requested but it is not available here"
+      f"{'; ' + b.unavailable_hint if b.unavailable_hint else ''}"
+    )
+  return b
 
 
 def resolve_backend(name: str) -> str:
-    """The name of the backend `name` means: "auto" -> "native" on CPU when it builds, else
-    "xla" (with the built-in registry)."""
-    return get_backend(name).name
+  """The name of the backend `name` means: "auto" -> "native" on CPU when it builds, else
+  "xla" (with the built-in registry)."""
+  return get_backend(name).name

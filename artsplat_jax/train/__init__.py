@@ -8,4 +8,5 @@ configs of the same trainer (stage 2 turns on `loss.weights.rgb` and starts from
 def run(config, workdir):
   """Train per `config` in `workdir` (lazy import keeps `import artsplat_jax.train` light)."""
   from artsplat_jax.train.loop import run as _run
+
   return _run(config, workdir)

@@ -25,8 +25,9 @@ class Checkpointer:
 
   def __init__(self, directory, *, max_to_keep: int = 3, async_save: bool = True):
     self.directory = Path(directory).absolute()
-    self._opts = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True,
-                                              enable_async_checkpointing=async_save)
+    self._opts = ocp.CheckpointManagerOptions(
+      max_to_keep=max_to_keep, create=True, enable_async_checkpointing=async_save
+    )
     self._mgr = ocp.CheckpointManager(self.directory, options=self._opts)
 
   def latest_step(self):
@@ -65,24 +66,30 @@ class Checkpointer:
         state, meta = self.restore(step, abstract_state, data_iter)
       except Exception as e:  # orbax raises assorted errors for damaged files
         failed.append((step, _short_error(e)))
-        warn(f"[train] WARNING: checkpoint step {step} in {self.directory} does not restore "
-             f"({failed[-1][1]}); trying the next older one")
+        warn(
+          f"[train] WARNING: checkpoint step {step} in {self.directory} does not restore "
+          f"({failed[-1][1]}); trying the next older one"
+        )
         continue
       if failed:
         moved = self._quarantine([s for s, _ in failed])
-        warn(f"[train] WARNING: resuming from step {step}, the newest checkpoint that restores; "
-             f"moved the unreadable step(s) {[s for s, _ in failed]} to {moved}")
+        warn(
+          f"[train] WARNING: resuming from step {step}, the newest checkpoint that restores; "
+          f"moved the unreadable step(s) {[s for s, _ in failed]} to {moved}"
+        )
       return step, state, meta
     if failed:
       raise RuntimeError(
-          f"no checkpoint in {self.directory} restores: "
-          + "; ".join(f"step {s}: {m}" for s, m in failed)
-          + ". Remove the damaged step folders (or the work directory) to start again.")
+        f"no checkpoint in {self.directory} restores: "
+        + "; ".join(f"step {s}: {m}" for s, m in failed)
+        + ". Remove the damaged step folders (or the work directory) to start again."
+      )
     return None
 
   def _quarantine(self, steps) -> Path:
     """Move step folders out of orbax's sight (process 0; the others wait for it)."""
     import jax
+
     dest = self.directory.parent / f"{self.directory.name}_unreadable"
     if jax.process_index() == 0:
       dest.mkdir(parents=True, exist_ok=True)
@@ -93,6 +100,7 @@ class Checkpointer:
         shutil.move(str(self.directory / str(step)), str(target))
     if jax.process_count() > 1:
       from jax.experimental import multihost_utils
+
       multihost_utils.sync_global_devices("artsplat_checkpoint_quarantine")
     self._mgr.close()  # the manager caches its step list: reopen it
     self._mgr = ocp.CheckpointManager(self.directory, options=self._opts)
@@ -100,8 +108,9 @@ class Checkpointer:
 
   def restore_state_only(self, step, abstract_state):
     """Only the train state (e.g. stage 2 starting from a stage-1 run's parameters)."""
-    out = self._mgr.restore(int(step), args=ocp.args.Composite(
-        state=ocp.args.StandardRestore(abstract_state)))
+    out = self._mgr.restore(
+      int(step), args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract_state))
+    )
     return out["state"]
 
   def wait(self):

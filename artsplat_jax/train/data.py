@@ -29,18 +29,32 @@ def make_iterator(cfg, split: str = "train", *, process_index=None, process_coun
   local = _local_batch(cfg, pc)
   if cfg.kind in ("store", "procedural"):
     from artsplat_jax.data import pipeline
+
     pcfg = pipeline.PipelineConfig(
-        root=cfg.root, split=split, num_states=cfg.states, num_views=cfg.views, batch_size=local,
-        seed=cfg.seed if split == "train" else cfg.seed + 1, max_parts=cfg.max_parts,
-        shuffle=split == "train", shard_index=pi, shard_count=pc, num_workers=cfg.num_workers,
-        read_threads=cfg.num_threads, prefetch_buffer_size=cfg.prefetch,
-        image_size=cfg.height, num_objects=cfg.num_examples if split == "train"
-        else cfg.num_val_examples,
-        # curricula shape the training stream only: validation measures the real task
-        view_curriculum=(tuple(cfg.get("view_curriculum")) if split == "train"
-                         and cfg.get("view_curriculum") is not None else None),
-        max_joints=cfg.get("max_joints") if split == "train" else None,
-        downsample=cfg.get("downsample", 1))
+      root=cfg.root,
+      split=split,
+      num_states=cfg.states,
+      num_views=cfg.views,
+      batch_size=local,
+      seed=cfg.seed if split == "train" else cfg.seed + 1,
+      max_parts=cfg.max_parts,
+      shuffle=split == "train",
+      shard_index=pi,
+      shard_count=pc,
+      num_workers=cfg.num_workers,
+      read_threads=cfg.num_threads,
+      prefetch_buffer_size=cfg.prefetch,
+      image_size=cfg.height,
+      num_objects=cfg.num_examples if split == "train" else cfg.num_val_examples,
+      # curricula shape the training stream only: validation measures the real task
+      view_curriculum=(
+        tuple(cfg.get("view_curriculum"))
+        if split == "train" and cfg.get("view_curriculum") is not None
+        else None
+      ),
+      max_joints=cfg.get("max_joints") if split == "train" else None,
+      downsample=cfg.get("downsample", 1),
+    )
     if cfg.kind == "procedural" and cfg.height != cfg.width:
       raise ValueError("data.kind='procedural' renders square images: set height == width")
     make = pipeline.make_dataset if cfg.kind == "store" else pipeline.make_procedural_dataset
@@ -48,8 +62,15 @@ def make_iterator(cfg, split: str = "train", *, process_index=None, process_coun
   if cfg.kind != "synthetic":
     raise ValueError(f"data.kind must be 'store', 'procedural' or 'synthetic', got {cfg.kind!r}")
   n = cfg.num_examples if split == "train" else max(1, cfg.num_val_examples)
-  src = SyntheticSource(n, cfg.states, cfg.views, cfg.height, cfg.width, cfg.max_parts,
-                        seed=cfg.seed if split == "train" else cfg.seed + 1)
+  src = SyntheticSource(
+    n,
+    cfg.states,
+    cfg.views,
+    cfg.height,
+    cfg.width,
+    cfg.max_parts,
+    seed=cfg.seed if split == "train" else cfg.seed + 1,
+  )
   if len(src) < pc:
     raise ValueError(f"data: split {split!r} has {len(src)} examples, fewer than {pc} processes")
   ds = grain.MapDataset.source(src)[pi::pc]

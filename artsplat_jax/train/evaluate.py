@@ -30,14 +30,16 @@ def joint_metrics(preds, batch):
   pri = fg & (gt[..., 2] > 0.5)
   acc = (jnp.argmax(jm[..., 0:3], -1) == jnp.argmax(gt[..., 0:3], -1)).astype(jnp.float32)
   return dict(
-      type_acc=masked_mean(acc, fg),
-      axis_err_deg=masked_mean(geo.axis_angle_error_deg(jm[..., 3:6], gt[..., 3:6]), rev | pri),
-      pivot_err=masked_mean(geo.perpendicular_distance(jm[..., 6:9], gt[..., 6:9], gt[..., 3:6]),
-                            rev),
-      theta_err_deg=masked_mean(jnp.degrees(jnp.abs(jm[..., 9] - gt[..., 9])), rev),
-      d_err=masked_mean(jnp.abs(jm[..., 10] - gt[..., 10]), pri),
-      depth_absrel=masked_mean(jnp.abs(preds.depth - batch["depth"])
-                               / jnp.maximum(batch["depth"], 1e-6), fg),
+    type_acc=masked_mean(acc, fg),
+    axis_err_deg=masked_mean(geo.axis_angle_error_deg(jm[..., 3:6], gt[..., 3:6]), rev | pri),
+    pivot_err=masked_mean(
+      geo.perpendicular_distance(jm[..., 6:9], gt[..., 6:9], gt[..., 3:6]), rev
+    ),
+    theta_err_deg=masked_mean(jnp.degrees(jnp.abs(jm[..., 9] - gt[..., 9])), rev),
+    d_err=masked_mean(jnp.abs(jm[..., 10] - gt[..., 10]), pri),
+    depth_absrel=masked_mean(
+      jnp.abs(preds.depth - batch["depth"]) / jnp.maximum(batch["depth"], 1e-6), fg
+    ),
   )
 
 
@@ -47,15 +49,15 @@ def camera_metrics(preds, batch):
   ge = batch["extrinsics"].reshape((-1, 3, 4))[1:]
   eye = jnp.broadcast_to(jnp.eye(3, dtype=jnp.float32), ge[..., :3].shape)
   return dict(
-      rot_err_deg=jnp.mean(jnp.degrees(geo.rotation_angle(pe[..., :3], ge[..., :3]))),
-      rot_err_identity_deg=jnp.mean(jnp.degrees(geo.rotation_angle(eye, ge[..., :3]))),
-      centre_err=jnp.mean(jnp.linalg.norm(geo.camera_centers(pe) - geo.camera_centers(ge),
-                                          axis=-1)),
+    rot_err_deg=jnp.mean(jnp.degrees(geo.rotation_angle(pe[..., :3], ge[..., :3]))),
+    rot_err_identity_deg=jnp.mean(jnp.degrees(geo.rotation_angle(eye, ge[..., :3]))),
+    centre_err=jnp.mean(jnp.linalg.norm(geo.camera_centers(pe) - geo.camera_centers(ge), axis=-1)),
   )
 
 
-def make_eval_step(graphdef, loss_cfg, batch_sharding, const_sharding, metric_sharding, *,
-                   params_sharding):
+def make_eval_step(
+  graphdef, loss_cfg, batch_sharding, const_sharding, metric_sharding, *, params_sharding
+):
   """jit of f(params, batch, lpips_params) -> dict of mean validation metrics."""
 
   def one(params, batch, lpips_params):
@@ -73,5 +75,8 @@ def make_eval_step(graphdef, loss_cfg, batch_sharding, const_sharding, metric_sh
     out = jax.vmap(lambda b: one(params, b, lpips_params))(batch)
     return jax.tree.map(jnp.mean, out)
 
-  return jax.jit(step, in_shardings=(params_sharding, batch_sharding, const_sharding),
-                 out_shardings=metric_sharding)
+  return jax.jit(
+    step,
+    in_shardings=(params_sharding, batch_sharding, const_sharding),
+    out_shardings=metric_sharding,
+  )

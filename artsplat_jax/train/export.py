@@ -24,8 +24,13 @@ from artsplat_jax import io_json
 
 def _git_commit() -> str:
   try:
-    return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                          cwd=Path(__file__).resolve().parent, check=True).stdout.strip()
+    return subprocess.run(
+      ["git", "rev-parse", "HEAD"],
+      capture_output=True,
+      text=True,
+      cwd=Path(__file__).resolve().parent,
+      check=True,
+    ).stdout.strip()
   except (OSError, subprocess.CalledProcessError):
     return "unknown"
 
@@ -54,12 +59,12 @@ def export(config, workdir, out, step=None, *, extra=None) -> Path:
   ckpt.close()
   out = save_model(out, setup.model_cfg, jax.device_get(state.params))
   stamp = dict(
-      artsplat_jax=__version__,
-      git_commit=_git_commit(),
-      step=step,
-      workdir=str(workdir),
-      exported=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-      config=json.loads(config.to_json_best_effort()),
+    artsplat_jax=__version__,
+    git_commit=_git_commit(),
+    step=step,
+    workdir=str(workdir),
+    exported=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    config=json.loads(config.to_json_best_effort()),
   )
   stamp.update(extra or {})
   io_json.write(out / "VERSION.json", stamp)
@@ -70,8 +75,7 @@ def main(argv=None):
   from absl import app, flags
   from ml_collections import config_flags
 
-  config_flags.DEFINE_config_file("config", None, "The run's experiment config.",
-                                  lock_config=True)
+  config_flags.DEFINE_config_file("config", None, "The run's experiment config.", lock_config=True)
   flags.DEFINE_string("workdir", None, "The run's work directory.")
   flags.DEFINE_string("out", None, "Output checkpoint folder.")
   flags.DEFINE_integer("step", None, "Checkpoint step (default: latest).")
@@ -81,6 +85,7 @@ def main(argv=None):
 
   def _main(_):
     from absl import logging
+
     # orbax logs every checkpoint read at INFO through absl: keep the console to our line unless
     # absl's own -v / --verbosity asks for more (e.g. -v 0 for INFO).
     if not FLAGS["verbosity"].present:

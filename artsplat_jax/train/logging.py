@@ -33,6 +33,7 @@ class MetricWriter:
     self._jsonl = open(self._path, "a", buffering=1)
     if tensorboard:
       from tensorboardX import SummaryWriter  # optional dependency, imported only when asked
+
       self._tb = SummaryWriter(str(workdir / "tb"))
 
   def write(self, step: int, metrics: dict, prefix: str = "train"):
@@ -69,8 +70,9 @@ class MetricWriter:
     tmp.write_text("".join(l + "\n" for l in keep))
     tmp.replace(self._path)
     self._jsonl = open(self._path, "a", buffering=1)
-    self._jsonl.write(io_json.dumps(dict(step=int(step), kind="resume", time=time.time(),
-                                         dropped=dropped)) + "\n")
+    self._jsonl.write(
+      io_json.dumps(dict(step=int(step), kind="resume", time=time.time(), dropped=dropped)) + "\n"
+    )
     return dropped
 
   def close(self):

@@ -37,10 +37,12 @@ def model_config(config) -> model_lib.ModelConfig:
   """ModelConfig from `config.model.preset` ("tiny" | "full") and `config.model.overrides`."""
   presets = dict(tiny=model_lib.ModelConfig.tiny, full=model_lib.ModelConfig.full)
   if config.model.preset not in presets:
-    raise ValueError(f"model.preset must be one of {sorted(presets)}, got "
-                     f"{config.model.preset!r}")
-  overrides = config.model.overrides.to_dict() if hasattr(config.model.overrides, "to_dict") \
-      else dict(config.model.overrides)
+    raise ValueError(f"model.preset must be one of {sorted(presets)}, got {config.model.preset!r}")
+  overrides = (
+    config.model.overrides.to_dict()
+    if hasattr(config.model.overrides, "to_dict")
+    else dict(config.model.overrides)
+  )
   try:
     return presets[config.model.preset](**overrides)
   except TypeError as e:
@@ -82,8 +84,9 @@ def build(config, mesh, *, lpips_params=None, abstract_only: bool = False) -> Se
   mcfg = model_config(config)
   graphdef, abstract_params = model_lib.abstract_init(mcfg)
   groups = model_lib.param_groups(abstract_params, mcfg)
-  labels = optimizer_labels(groups, mcfg.trainable_groups, dict(config.optim.lr_mult),
-                            [g for g, _ in mcfg.group_rules])
+  labels = optimizer_labels(
+    groups, mcfg.trainable_groups, dict(config.optim.lr_mult), [g for g, _ in mcfg.group_rules]
+  )
   tx = make_optimizer(config.optim, labels)
   schedule = lr_schedule(config.optim)
   min_size = config.mesh.min_shard_size
@@ -99,19 +102,21 @@ def build(config, mesh, *, lpips_params=None, abstract_only: bool = False) -> Se
   state_sh = sh.tree_shardings(abstract_state, mesh, min_size)
   state_sh = state_sh.replace(params=param_sh, step=rep, rng=rep, bad_streak=rep, skipped=rep)
   if abstract_only:
-    state = jax.tree.map(lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s),
-                         abstract_state, state_sh)
+    state = jax.tree.map(
+      lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s), abstract_state, state_sh
+    )
   else:
     with jax.set_mesh(mesh):
       state = jax.jit(init_state, out_shardings=state_sh)()
   bsh = sh.batch_sharding(mesh)
   const_sh = None if lpips_params is None else jax.tree.map(lambda _: rep, lpips_params)
-  step_fn = make_train_step(graphdef, config.loss, tx, labels, schedule, state_sh, bsh, const_sh,
-                            rep)
-  eval_fn = make_eval_step(graphdef, config.loss, bsh, const_sh, rep,
-                           params_sharding=param_sh)
-  return Setup(mcfg, graphdef, labels, tx, schedule, mesh, state, state_sh, bsh, step_fn,
-               eval_fn, lpips_params)
+  step_fn = make_train_step(
+    graphdef, config.loss, tx, labels, schedule, state_sh, bsh, const_sh, rep
+  )
+  eval_fn = make_eval_step(graphdef, config.loss, bsh, const_sh, rep, params_sharding=param_sh)
+  return Setup(
+    mcfg, graphdef, labels, tx, schedule, mesh, state, state_sh, bsh, step_fn, eval_fn, lpips_params
+  )
 
 
 def compile_step(setup: Setup, batch):
@@ -121,8 +126,13 @@ def compile_step(setup: Setup, batch):
   info = {}
   mem = compiled.memory_analysis()
   if mem is not None:
-    for k in ("argument_size_in_bytes", "output_size_in_bytes", "temp_size_in_bytes",
-              "alias_size_in_bytes", "peak_memory_in_bytes"):
+    for k in (
+      "argument_size_in_bytes",
+      "output_size_in_bytes",
+      "temp_size_in_bytes",
+      "alias_size_in_bytes",
+      "peak_memory_in_bytes",
+    ):
       if hasattr(mem, k):
         info[k] = int(getattr(mem, k))
   cost = compiled.cost_analysis()
@@ -137,8 +147,10 @@ def _abstract_batch(config, mesh, local_batch):
   """Global ShapeDtypeStructs of a batch from one per-process batch."""
   pc = jax.process_count()
   bsh = sh.batch_sharding(mesh)
-  return jax.tree.map(lambda x: jax.ShapeDtypeStruct((x.shape[0] * pc,) + x.shape[1:], x.dtype,
-                                                     sharding=bsh), local_batch)
+  return jax.tree.map(
+    lambda x: jax.ShapeDtypeStruct((x.shape[0] * pc,) + x.shape[1:], x.dtype, sharding=bsh),
+    local_batch,
+  )
 
 
 def _meta(config, step):
@@ -162,15 +174,18 @@ def run(config, workdir):
   logged train metrics (dict of floats)."""
   workdir = Path(workdir)
   is_main = jax.process_index() == 0
-  lpips_params = load_lpips(config)                      # fail before any heavy work
+  lpips_params = load_lpips(config)  # fail before any heavy work
   if config.data.kind == "store" and not Path(config.data.root).exists():
-    raise FileNotFoundError(f"data.root {config.data.root} does not exist; build the dataset "
-                            "first (see artsplat_jax.data) or fix the path")
+    raise FileNotFoundError(
+      f"data.root {config.data.root} does not exist; build the dataset "
+      "first (see artsplat_jax.data) or fix the path"
+    )
   mesh = sh.make_mesh(config.mesh.data, config.mesh.fsdp)
   setup = build(config, mesh, lpips_params=lpips_params)
   train_it = data_lib.make_iterator(config.data, "train")
-  ckpt = Checkpointer(workdir / "checkpoints", max_to_keep=config.train.keep,
-                      async_save=config.train.async_checkpoint)
+  ckpt = Checkpointer(
+    workdir / "checkpoints", max_to_keep=config.train.keep, async_save=config.train.async_checkpoint
+  )
   state = setup.state
   # The newest checkpoint that restores (a damaged newer one is reported and moved aside).
   resumed = ckpt.restore_newest(state_lib.abstract(state), train_it)
@@ -179,17 +194,25 @@ def run(config, workdir):
     latest, state, _ = resumed
     # Steps after the checkpoint were logged by the interrupted run and are replayed now.
     dropped = writer.drop_after(latest)
-    print(f"[train] resumed from {ckpt.directory} step {latest}"
-          + (f" (dropped {dropped} metrics.jsonl records of the replayed steps)" if dropped
-             else ""), flush=True)
+    print(
+      f"[train] resumed from {ckpt.directory} step {latest}"
+      + (f" (dropped {dropped} metrics.jsonl records of the replayed steps)" if dropped else ""),
+      flush=True,
+    )
     if latest >= config.total_steps:
       ckpt.close()
       writer.close()
       last = last_logged(workdir, "train", latest)
-      print(f"[train] already finished: step {latest} of total_steps {config.total_steps}; "
-            "nothing to do (raise --config.total_steps to train further)", flush=True)
-      print(f"[train] done: process {jax.process_index()} step {latest}"
-            + (f" total {last['total']!r}" if "total" in last else ""), flush=True)
+      print(
+        f"[train] already finished: step {latest} of total_steps {config.total_steps}; "
+        "nothing to do (raise --config.total_steps to train further)",
+        flush=True,
+      )
+      print(
+        f"[train] done: process {jax.process_index()} step {latest}"
+        + (f" total {last['total']!r}" if "total" in last else ""),
+        flush=True,
+      )
       return last
   elif config.train.init_from:
     src = Checkpointer(Path(config.train.init_from) / "checkpoints", async_save=False)
@@ -199,9 +222,10 @@ def run(config, workdir):
     try:
       prev = src.restore_state_only(src_step, state_lib.abstract(state))
     except Exception as e:  # orbax raises assorted errors on a structure mismatch
-      raise ValueError(f"train.init_from: checkpoint at {src.directory} step {src_step} does not "
-                       f"match this config's state (same model and trainable groups?): {e}") \
-          from None
+      raise ValueError(
+        f"train.init_from: checkpoint at {src.directory} step {src_step} does not "
+        f"match this config's state (same model and trainable groups?): {e}"
+      ) from None
     state = state.replace(params=prev.params)
     src.close()
     print(f"[train] initialised parameters from {src.directory} step {src_step}", flush=True)
@@ -211,9 +235,12 @@ def run(config, workdir):
   counts = model_lib.count_by_group(state.params, setup.model_cfg)
   trainable = sum(v for g, v in counts.items() if g in setup.model_cfg.trainable_groups)
   if is_main:
-    print(f"[train] mesh {dict(mesh.shape)}; params {sum(counts.values()):,} "
-          f"(trainable {trainable:,}); compiled step per device: "
-          + ", ".join(f"{k}={v:,.0f}" for k, v in info.items()), flush=True)
+    print(
+      f"[train] mesh {dict(mesh.shape)}; params {sum(counts.values()):,} "
+      f"(trainable {trainable:,}); compiled step per device: "
+      + ", ".join(f"{k}={v:,.0f}" for k, v in info.items()),
+      flush=True,
+    )
     writer.text(int(state.step), "compile", info)
 
   total = config.total_steps
@@ -231,9 +258,10 @@ def run(config, workdir):
       if bad >= config.train.max_bad_steps:
         ckpt.wait()
         raise RuntimeError(
-            f"[train] {bad} non-finite updates in a row at step {step}; stopping. The last "
-            f"checkpoint ({ckpt.latest_step()}) holds the last good state; lower the lr or "
-            "inspect the data.")
+          f"[train] {bad} non-finite updates in a row at step {step}; stopping. The last "
+          f"checkpoint ({ckpt.latest_step()}) holds the last good state; lower the lr or "
+          "inspect the data."
+        )
       if step % config.train.log_every == 0 or step == total:
         last = to_floats(metrics)
         writer.write(step, last)
@@ -252,6 +280,9 @@ def run(config, workdir):
     ckpt.close()
     writer.close()
   # Every process prints this (tests compare processes): metrics are replicated arrays.
-  print(f"[train] done: process {jax.process_index()} step {step} "
-        f"total {last.get('total', float('nan'))!r}", flush=True)
+  print(
+    f"[train] done: process {jax.process_index()} step {step} "
+    f"total {last.get('total', float('nan'))!r}",
+    flush=True,
+  )
   return last

@@ -20,10 +20,12 @@ FROZEN = "frozen"
 def lr_schedule(cfg):
   """optax schedule from cfg.{lr, end_lr, warmup_steps, total_steps}."""
   if cfg.total_steps <= cfg.warmup_steps:
-    raise ValueError(f"optim: total_steps {cfg.total_steps} must exceed warmup_steps "
-                     f"{cfg.warmup_steps}")
-  return optax.warmup_cosine_decay_schedule(0.0, cfg.lr, cfg.warmup_steps, cfg.total_steps,
-                                            cfg.end_lr)
+    raise ValueError(
+      f"optim: total_steps {cfg.total_steps} must exceed warmup_steps {cfg.warmup_steps}"
+    )
+  return optax.warmup_cosine_decay_schedule(
+    0.0, cfg.lr, cfg.warmup_steps, cfg.total_steps, cfg.end_lr
+  )
 
 
 def optimizer_labels(groups, trainable_groups, lr_mult, known_groups):
@@ -37,10 +39,13 @@ def optimizer_labels(groups, trainable_groups, lr_mult, known_groups):
   trainable = set(trainable_groups)
   unknown = set(lr_mult) - set(known_groups)
   if unknown:
-    raise ValueError(f"optim.lr_mult names unknown groups {sorted(unknown)}; the model's groups "
-                     f"are {sorted(known_groups)}")
-  return jax.tree.map(lambda g: f"lr_x{float(lr_mult.get(g, 1.0))}" if g in trainable else FROZEN,
-                      groups)
+    raise ValueError(
+      f"optim.lr_mult names unknown groups {sorted(unknown)}; the model's groups "
+      f"are {sorted(known_groups)}"
+    )
+  return jax.tree.map(
+    lambda g: f"lr_x{float(lr_mult.get(g, 1.0))}" if g in trainable else FROZEN, groups
+  )
 
 
 def make_optimizer(cfg, labels):
@@ -57,10 +62,17 @@ def make_optimizer(cfg, labels):
     if name == FROZEN:
       transforms[name] = optax.set_to_zero()
     else:
-      mult = float(name[len("lr_x"):])
-      transforms[name] = optax.adamw(lambda step, m=mult: m * sched(step), b1=cfg.b1, b2=cfg.b2,
-                                     weight_decay=cfg.weight_decay, mu_dtype=mu_dtype)
+      mult = float(name[len("lr_x") :])
+      transforms[name] = optax.adamw(
+        lambda step, m=mult: m * sched(step),
+        b1=cfg.b1,
+        b2=cfg.b2,
+        weight_decay=cfg.weight_decay,
+        mu_dtype=mu_dtype,
+      )
   zero_frozen = optax.partition(
-      {n: (optax.set_to_zero() if n == FROZEN else optax.identity()) for n in names}, labels)
-  return optax.chain(zero_frozen, optax.clip_by_global_norm(cfg.clip_norm),
-                     optax.partition(transforms, labels))
+    {n: (optax.set_to_zero() if n == FROZEN else optax.identity()) for n in names}, labels
+  )
+  return optax.chain(
+    zero_frozen, optax.clip_by_global_norm(cfg.clip_norm), optax.partition(transforms, labels)
+  )

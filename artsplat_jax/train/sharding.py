@@ -29,11 +29,12 @@ def make_mesh(data: int = -1, fsdp: int = 1, devices=None):
     data = n // fsdp
   if data * fsdp != n:
     raise ValueError(f"mesh: data={data} × fsdp={fsdp} != {n} devices")
-  return jax.make_mesh((data, fsdp), (DATA, FSDP), axis_types=(AxisType.Auto, AxisType.Auto),
-                       devices=devices)
+  return jax.make_mesh(
+    (data, fsdp), (DATA, FSDP), axis_types=(AxisType.Auto, AxisType.Auto), devices=devices
+  )
 
 
-def fsdp_spec(shape, mesh, min_size: int = 2 ** 14) -> P:
+def fsdp_spec(shape, mesh, min_size: int = 2**14) -> P:
   """PartitionSpec of an array of `shape` under the FSDP rule (see module docstring)."""
   n = mesh.shape[FSDP]
   if n == 1 or int(np.prod(shape, dtype=np.int64)) < min_size:
@@ -47,7 +48,7 @@ def fsdp_spec(shape, mesh, min_size: int = 2 ** 14) -> P:
   return P()
 
 
-def tree_shardings(tree, mesh, min_size: int = 2 ** 14):
+def tree_shardings(tree, mesh, min_size: int = 2**14):
   """NamedShardings for every array leaf of `tree` (arrays or ShapeDtypeStructs)."""
   return jax.tree.map(lambda x: NamedSharding(mesh, fsdp_spec(x.shape, mesh, min_size)), tree)
 
@@ -70,5 +71,6 @@ def global_batch_size_ok(batch_size: int, mesh) -> None:
 def to_global(local_batch, mesh):
   """Per-process numpy batch (leading dim = this process's objects) -> global jax.Arrays."""
   sh = batch_sharding(mesh)
-  return jax.tree.map(lambda x: jax.make_array_from_process_local_data(sh, np.asarray(x)),
-                      local_batch)
+  return jax.tree.map(
+    lambda x: jax.make_array_from_process_local_data(sh, np.asarray(x)), local_batch
+  )

@@ -29,12 +29,16 @@ class TrainState:
 
 def create(params, tx, seed: int) -> TrainState:
   """Fresh state around `params` (jit this with out_shardings to place it)."""
-  return TrainState(step=jnp.zeros((), jnp.int32), params=params, opt_state=tx.init(params),
-                    rng=jax.random.PRNGKey(seed), bad_streak=jnp.zeros((), jnp.int32),
-                    skipped=jnp.zeros((), jnp.int32))
+  return TrainState(
+    step=jnp.zeros((), jnp.int32),
+    params=params,
+    opt_state=tx.init(params),
+    rng=jax.random.PRNGKey(seed),
+    bad_streak=jnp.zeros((), jnp.int32),
+    skipped=jnp.zeros((), jnp.int32),
+  )
 
 
 def abstract(state):
   """ShapeDtypeStructs (with the arrays' shardings) of a concrete state: restore target."""
-  return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding),
-                      state)
+  return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding), state)

@@ -14,8 +14,16 @@ from scipy.spatial.transform import Rotation
 class SyntheticSource:
   """grain random-access source: `len(src)` examples, `src[i]` -> example dict (numpy)."""
 
-  def __init__(self, num_examples: int, states: int, views: int, height: int, width: int,
-               max_parts: int = 7, seed: int = 0):
+  def __init__(
+    self,
+    num_examples: int,
+    states: int,
+    views: int,
+    height: int,
+    width: int,
+    max_parts: int = 7,
+    seed: int = 0,
+  ):
     self.n, self.s, self.v, self.h, self.w = num_examples, states, views, height, width
     self.k = max_parts + 1
     self.seed = seed
@@ -34,7 +42,7 @@ class SyntheticSource:
     axis[1:3] = Rotation.random(2, random_state=rng.integers(1 << 31)).apply([0, 0, 1])
     pivot = np.zeros((K, 3), np.float32)
     pivot[1] = rng.normal(size=3) * 0.3
-    pivot[1] -= np.dot(pivot[1], axis[1]) * axis[1]     # closest point to the origin
+    pivot[1] -= np.dot(pivot[1], axis[1]) * axis[1]  # closest point to the origin
     value = np.zeros((S, K), np.float32)
     value[:, 1] = rng.uniform(0, 1.5, S)
     value[:, 2] = rng.uniform(0, 0.3, S)
@@ -68,9 +76,21 @@ class SyntheticSource:
     img = np.repeat(np.repeat(low, -(-H // 4), 2), -(-W // 4), 3)[:, :, :H, :W]
     img = np.where(mask[..., None], img, 1.0).astype(np.float32)
     points = np.where(mask[..., None], rng.normal(size=(S, V, H, W, 3)) * 0.1, 0)
-    return dict(images=img, depth=depth, mask=mask, part=part,
-                points=points.astype(np.float32), extrinsics=extr,
-                intrinsics=np.broadcast_to(K3, (S, V, 3, 3)).copy(), joint_map=jmap,
-                joint_type=jt, joint_axis=axis, joint_pivot=pivot, joint_value=value,
-                part_valid=pv, rbar=np.float32(1.0), state_s=np.zeros((S, 4), np.float32),
-                object_index=np.int32(i))
+    return dict(
+      images=img,
+      depth=depth,
+      mask=mask,
+      part=part,
+      points=points.astype(np.float32),
+      extrinsics=extr,
+      intrinsics=np.broadcast_to(K3, (S, V, 3, 3)).copy(),
+      joint_map=jmap,
+      joint_type=jt,
+      joint_axis=axis,
+      joint_pivot=pivot,
+      joint_value=value,
+      part_valid=pv,
+      rbar=np.float32(1.0),
+      state_s=np.zeros((S, 4), np.float32),
+      object_index=np.int32(i),
+    )

@@ -33,13 +33,26 @@ class CameraHead(nnx.Module):
   """State-dict names as VGGT's `camera_head.*` (trunk.i, token_norm, trunk_norm,
   empty_pose_tokens, embed_pose, poseLN_modulation.1, adaln_norm (no params), pose_branch)."""
 
-  def __init__(self, *, dim_in: int, trunk_depth: int, num_heads: int, mlp_ratio: float = 4.0,
-               init_values: float = 0.01, rngs: nnx.Rngs, dtype="float32",
-               param_dtype="float32", remat: bool = False):
+  def __init__(
+    self,
+    *,
+    dim_in: int,
+    trunk_depth: int,
+    num_heads: int,
+    mlp_ratio: float = 4.0,
+    init_values: float = 0.01,
+    rngs: nnx.Rngs,
+    dtype="float32",
+    param_dtype="float32",
+    remat: bool = False,
+  ):
     kw = dict(rngs=rngs, dtype=dtype, param_dtype=param_dtype)
-    self.trunk = nnx.List([
-        Block(dim_in, num_heads, mlp_ratio=mlp_ratio, norm_eps=1e-5, init_values=init_values,
-              **kw) for _ in range(trunk_depth)])
+    self.trunk = nnx.List(
+      [
+        Block(dim_in, num_heads, mlp_ratio=mlp_ratio, norm_eps=1e-5, init_values=init_values, **kw)
+        for _ in range(trunk_depth)
+      ]
+    )
     self.token_norm = LayerNorm(dim_in, 1e-5, param_dtype=param_dtype)
     self.trunk_norm = LayerNorm(dim_in, 1e-5, param_dtype=param_dtype)
     self.empty_pose_tokens = nnx.Param(const((1, 1, 9), 0.0, as_dtype(param_dtype)))
@@ -51,7 +64,7 @@ class CameraHead(nnx.Module):
 
   def __call__(self, cam_tokens, iterations: int = 4):
     """cam_tokens [N, 2C] -> activated encodings [iterations, N, 9] (fp32)."""
-    t = self.token_norm(cam_tokens)[None]                               # [1, N, 2C]
+    t = self.token_norm(cam_tokens)[None]  # [1, N, 2C]
     N = t.shape[1]
     raw = None
     outs = []

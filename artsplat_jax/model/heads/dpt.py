@@ -23,7 +23,7 @@ from artsplat_jax.model.layers import Identity, LayerNorm, ReLU
 # ------------------------------------------------------------------ positional embedding
 def _uv_grid(n_w: int, n_h: int, aspect: float) -> np.ndarray:
   """VGGT's normalized UV grid [n_h, n_w, 2] (x, y), spans ±(ar/diag, 1/diag)·(n−1)/n."""
-  diag = (aspect ** 2 + 1.0) ** 0.5
+  diag = (aspect**2 + 1.0) ** 0.5
   sx, sy = aspect / diag, 1.0 / diag
   xs = np.linspace(-sx * (n_w - 1) / n_w, sx * (n_w - 1) / n_w, n_w, dtype=np.float32)
   ys = np.linspace(-sy * (n_h - 1) / n_h, sy * (n_h - 1) / n_h, n_h, dtype=np.float32)
@@ -34,20 +34,22 @@ def _uv_grid(n_w: int, n_h: int, aspect: float) -> np.ndarray:
 def _sincos(dim: int, pos: np.ndarray, omega_0: float = 100.0) -> np.ndarray:
   """[len(pos), dim]: [sin(p ω_k) for k] ‖ [cos(p ω_k) for k], ω_k = ω_0^(−k/(dim/2)), fp64."""
   omega = np.arange(dim // 2, dtype=np.float64) / (dim / 2.0)
-  omega = 1.0 / omega_0 ** omega
+  omega = 1.0 / omega_0**omega
   out = pos.reshape(-1).astype(np.float64)[:, None] * omega[None, :]
   return np.concatenate([np.sin(out), np.cos(out)], axis=1)
 
 
-def dpt_pos_embed(n_h: int, n_w: int, channels: int, img_w: int, img_h: int,
-                  ratio: float = 0.1) -> np.ndarray:
+def dpt_pos_embed(
+  n_h: int, n_w: int, channels: int, img_w: int, img_h: int, ratio: float = 0.1
+) -> np.ndarray:
   """ratio · sincos embedding [n_h, n_w, channels] of the UV grid (x first, then y), fp32.
 
   The aspect ratio is the image's (img_w / img_h), not the map's.
   """
   grid = _uv_grid(n_w, n_h, img_w / img_h).reshape(-1, 2)
-  emb = np.concatenate([_sincos(channels // 2, grid[:, 0]), _sincos(channels // 2, grid[:, 1])],
-                       axis=-1).astype(np.float32)
+  emb = np.concatenate(
+    [_sincos(channels // 2, grid[:, 0]), _sincos(channels // 2, grid[:, 1])], axis=-1
+  ).astype(np.float32)
   return (emb.reshape(n_h, n_w, channels) * ratio).astype(np.float32)
 
 
@@ -59,8 +61,8 @@ def add_pos_embed(x, img_w: int, img_h: int, ratio: float = 0.1):
   """
   n_h, n_w, C = x.shape[1], x.shape[2], x.shape[3]
   grid = _uv_grid(n_w, n_h, img_w / img_h)
-  ex = (_sincos(C // 2, grid[0, :, 0]) * ratio).astype(np.float32)     # [w, C/2] from x
-  ey = (_sincos(C // 2, grid[:, 0, 1]) * ratio).astype(np.float32)     # [h, C/2] from y
+  ex = (_sincos(C // 2, grid[0, :, 0]) * ratio).astype(np.float32)  # [w, C/2] from x
+  ey = (_sincos(C // 2, grid[:, 0, 1]) * ratio).astype(np.float32)  # [h, C/2] from y
   ex = jnp.broadcast_to(jnp.asarray(ex, x.dtype)[None], (n_h, n_w, C // 2))
   ey = jnp.broadcast_to(jnp.asarray(ey, x.dtype)[:, None], (n_h, n_w, C // 2))
   return x + jnp.concatenate([ex, ey], axis=-1)
@@ -83,8 +85,15 @@ class ResidualConvUnit(nnx.Module):
 class FeatureFusionBlock(nnx.Module):
   """out_conv(resize_ac(RCU2(x0 [+ RCU1(x1)]), size)); size None -> ×2."""
 
-  def __init__(self, features: int, *, rngs: nnx.Rngs, has_residual: bool = True,
-               dtype="float32", param_dtype="float32"):
+  def __init__(
+    self,
+    features: int,
+    *,
+    rngs: nnx.Rngs,
+    has_residual: bool = True,
+    dtype="float32",
+    param_dtype="float32",
+  ):
     kw = dict(rngs=rngs, dtype=dtype, param_dtype=param_dtype)
     self.resConfUnit1 = ResidualConvUnit(features, **kw) if has_residual else None
     self.resConfUnit2 = ResidualConvUnit(features, **kw)
@@ -105,8 +114,17 @@ class Scratch(nnx.Module):
   """DPT "scratch": layer{1..4}_rn (3×3, no bias), refinenet{1..4}, output_conv1 (F -> F/2) and,
   when `out_dim` is given, output_conv2 = [3×3 F/2 -> hidden, ReLU, 1×1 hidden -> out_dim]."""
 
-  def __init__(self, in_channels: Sequence[int], features: int, *, rngs: nnx.Rngs,
-               out_dim: Optional[int], hidden: int, dtype="float32", param_dtype="float32"):
+  def __init__(
+    self,
+    in_channels: Sequence[int],
+    features: int,
+    *,
+    rngs: nnx.Rngs,
+    out_dim: Optional[int],
+    hidden: int,
+    dtype="float32",
+    param_dtype="float32",
+  ):
     kw = dict(rngs=rngs, dtype=dtype, param_dtype=param_dtype)
     for k, c in enumerate(in_channels, start=1):
       setattr(self, f"layer{k}_rn", Conv2d(c, features, 3, padding=1, bias=False, **kw))
@@ -114,9 +132,13 @@ class Scratch(nnx.Module):
       setattr(self, f"refinenet{k}", FeatureFusionBlock(features, has_residual=(k != 4), **kw))
     self.output_conv1 = Conv2d(features, features // 2, 3, padding=1, **kw)
     if out_dim is not None:
-      self.output_conv2 = nnx.List([
-          Conv2d(features // 2, hidden, 3, padding=1, **kw), ReLU(),
-          Conv2d(hidden, out_dim, 1, **kw)])
+      self.output_conv2 = nnx.List(
+        [
+          Conv2d(features // 2, hidden, 3, padding=1, **kw),
+          ReLU(),
+          Conv2d(hidden, out_dim, 1, **kw),
+        ]
+      )
     else:
       self.output_conv2 = None
 
@@ -151,20 +173,34 @@ class DPTHead(nnx.Module):
   (activations are the caller's: depth exp/expp1, points inv_log/expp1).
   """
 
-  def __init__(self, *, dim_in: int, patch: int, features: int, out_channels: Sequence[int],
-               layer_idx: Sequence[int], out_dim: Optional[int], hidden: int, rngs: nnx.Rngs,
-               dtype="float32", param_dtype="float32"):
+  def __init__(
+    self,
+    *,
+    dim_in: int,
+    patch: int,
+    features: int,
+    out_channels: Sequence[int],
+    layer_idx: Sequence[int],
+    out_dim: Optional[int],
+    hidden: int,
+    rngs: nnx.Rngs,
+    dtype="float32",
+    param_dtype="float32",
+  ):
     kw = dict(rngs=rngs, dtype=dtype, param_dtype=param_dtype)
     self.patch = patch
     self.layer_idx = tuple(layer_idx)
     self.norm = LayerNorm(dim_in, 1e-5, param_dtype=param_dtype)
     self.projects = nnx.List([Conv2d(dim_in, c, 1, **kw) for c in out_channels])
     oc = out_channels
-    self.resize_layers = nnx.List([
+    self.resize_layers = nnx.List(
+      [
         ConvTranspose2d(oc[0], oc[0], 4, **kw),
         ConvTranspose2d(oc[1], oc[1], 2, **kw),
         Identity(),
-        Conv2d(oc[3], oc[3], 3, stride=2, padding=1, **kw)])
+        Conv2d(oc[3], oc[3], 3, stride=2, padding=1, **kw),
+      ]
+    )
     self.scratch = Scratch(out_channels, features, out_dim=out_dim, hidden=hidden, **kw)
     self.dtype = dtype
 
@@ -193,10 +229,18 @@ class DPTHead(nnx.Module):
 
 def dpt_head_from_cfg(cfg, out_dim, hidden, rngs, with_output=True):
   """A DPTHead with the config's shared DPT layout (dim_in 2C, features, out_channels, layers)."""
-  return DPTHead(dim_in=cfg.token_dim, patch=cfg.patch_size, features=cfg.dpt_features,
-                 out_channels=cfg.dpt_out_channels, layer_idx=cfg.intermediate_layer_idx,
-                 out_dim=out_dim if with_output else None, hidden=hidden, rngs=rngs,
-                 dtype=cfg.head_dtype, param_dtype=cfg.param_dtype)
+  return DPTHead(
+    dim_in=cfg.token_dim,
+    patch=cfg.patch_size,
+    features=cfg.dpt_features,
+    out_channels=cfg.dpt_out_channels,
+    layer_idx=cfg.intermediate_layer_idx,
+    out_dim=out_dim if with_output else None,
+    hidden=hidden,
+    rngs=rngs,
+    dtype=cfg.head_dtype,
+    param_dtype=cfg.param_dtype,
+  )
 
 
 def activate_depth(raw):

@@ -33,10 +33,18 @@ class GaussianHead(DPTHead):
 
   def __init__(self, cfg, *, rngs: nnx.Rngs):
     F2 = cfg.dpt_features // 2
-    super().__init__(dim_in=cfg.token_dim, patch=cfg.patch_size, features=cfg.dpt_features,
-                     out_channels=cfg.dpt_out_channels, layer_idx=cfg.intermediate_layer_idx,
-                     out_dim=cfg.raw_gs_dim + 1, hidden=cfg.gs_head_features_2, rngs=rngs,
-                     dtype=cfg.head_dtype, param_dtype=cfg.param_dtype)
+    super().__init__(
+      dim_in=cfg.token_dim,
+      patch=cfg.patch_size,
+      features=cfg.dpt_features,
+      out_channels=cfg.dpt_out_channels,
+      layer_idx=cfg.intermediate_layer_idx,
+      out_dim=cfg.raw_gs_dim + 1,
+      hidden=cfg.gs_head_features_2,
+      rngs=rngs,
+      dtype=cfg.head_dtype,
+      param_dtype=cfg.param_dtype,
+    )
     kw = dict(rngs=rngs, dtype=cfg.head_dtype, param_dtype=cfg.param_dtype)
     self.input_merger = nnx.List([Conv2d(3, F2, 7, padding=3, **kw), ReLU()])
     self.sh_degree = cfg.sh_degree
@@ -74,6 +82,7 @@ class GaussianOutputs(NamedTuple):
   merge_conf [...] float32 voxel-merge confidence logit (no activation, as AnySplat);
   gaussians: `activate_gaussians(raw, degree)` (opacities, scales, quats wxyz, sh [..., K, 3]).
   """
+
   raw: jnp.ndarray
   merge_conf: jnp.ndarray
   gaussians: dict
@@ -85,15 +94,16 @@ def gaussian_outputs(raw, degree: int) -> GaussianOutputs:
   `feats, conf = out[..., :83], out[..., 83]`, then the adapter)."""
   raw = raw.astype(jnp.float32)
   g_raw = raw[..., :-1]
-  return GaussianOutputs(raw=g_raw, merge_conf=raw[..., -1],
-                         gaussians=activate_gaussians(g_raw, degree))
+  return GaussianOutputs(
+    raw=g_raw, merge_conf=raw[..., -1], gaussians=activate_gaussians(g_raw, degree)
+  )
 
 
 def sh_mask(degree: int) -> np.ndarray:
   """AnySplat's per-coefficient SH damping [(degree+1)²]: 1 for l=0, 0.1·0.25^l for l >= 1."""
   m = np.ones(((degree + 1) ** 2,), np.float32)
   for l in range(1, degree + 1):
-    m[l * l:(l + 1) * (l + 1)] = 0.1 * 0.25 ** l
+    m[l * l : (l + 1) * (l + 1)] = 0.1 * 0.25**l
   return m
 
 
@@ -106,13 +116,15 @@ def activate_gaussians(raw, degree: int):
   """
   K = (degree + 1) ** 2
   if raw.shape[-1] != 8 + 3 * K:
-    raise ValueError(f"activate_gaussians: raw has {raw.shape[-1]} channels; SH degree {degree} "
-                     f"needs 1 + 3 + 4 + 3·{K} = {8 + 3 * K}")
+    raise ValueError(
+      f"activate_gaussians: raw has {raw.shape[-1]} channels; SH degree {degree} "
+      f"needs 1 + 3 + 4 + 3·{K} = {8 + 3 * K}"
+    )
   raw = raw.astype(jnp.float32)
   opac = jax.nn.sigmoid(raw[..., 0])
   scales = jnp.minimum(0.001 * jax.nn.softplus(raw[..., 1:4]), 0.3)
   q = raw[..., 4:8]
   # +1e-8 as AnySplat; the sqrt is kept off 0 so the gradient at q = 0 stays finite.
   q = q / (jnp.sqrt(jnp.sum(q * q, -1, keepdims=True) + 1e-30) + 1e-8)
-  sh = raw[..., 8:8 + 3 * K].reshape(raw.shape[:-1] + (3, K)) * jnp.asarray(sh_mask(degree))
+  sh = raw[..., 8 : 8 + 3 * K].reshape(raw.shape[:-1] + (3, K)) * jnp.asarray(sh_mask(degree))
   return dict(opacities=opac, scales=scales, quats=xyzw_to_wxyz(q), sh=jnp.swapaxes(sh, -1, -2))

@@ -27,12 +27,19 @@ from artsplat_jax.model.layers import Linear, Mlp, ReLU
 
 
 class JointHead(DPTHead):
-
   def __init__(self, cfg, *, rngs: nnx.Rngs):
-    super().__init__(dim_in=cfg.token_dim, patch=cfg.patch_size, features=cfg.dpt_features,
-                     out_channels=cfg.dpt_out_channels, layer_idx=cfg.intermediate_layer_idx,
-                     out_dim=None, hidden=0, rngs=rngs, dtype=cfg.head_dtype,
-                     param_dtype=cfg.param_dtype)
+    super().__init__(
+      dim_in=cfg.token_dim,
+      patch=cfg.patch_size,
+      features=cfg.dpt_features,
+      out_channels=cfg.dpt_out_channels,
+      layer_idx=cfg.intermediate_layer_idx,
+      out_dim=None,
+      hidden=0,
+      rngs=rngs,
+      dtype=cfg.head_dtype,
+      param_dtype=cfg.param_dtype,
+    )
     F, F2, hid = cfg.dpt_features, cfg.dpt_features // 2, cfg.joint_head_features_2
     kw = dict(rngs=rngs, dtype=cfg.head_dtype, param_dtype=cfg.param_dtype)
     self.mode = cfg.joint_head_mode
@@ -55,10 +62,11 @@ class JointHead(DPTHead):
       p = resize_bilinear_align_corners(points.astype(f.dtype), f.shape[1:3])
       f = f + self.point_mlps[stage](p).astype(f.dtype)
       if cond is not None:
-        gb = film[stage](cond).astype(f.dtype)                   # [N, 2F]
+        gb = film[stage](cond).astype(f.dtype)  # [N, 2F]
         g, b = jnp.split(gb, 2, axis=-1)
         f = (1.0 + g)[:, None, None, :] * f + b[:, None, None, :]
       return f
+
     return hook
 
   def _decode(self, rn, hook, decoder, H, W):
@@ -68,8 +76,14 @@ class JointHead(DPTHead):
       out = m(out)
     return out
 
-  def __call__(self, tokens, points, patch_start: int, c_inv: Optional[jnp.ndarray] = None,
-               c_var: Optional[jnp.ndarray] = None):
+  def __call__(
+    self,
+    tokens,
+    points,
+    patch_start: int,
+    c_inv: Optional[jnp.ndarray] = None,
+    c_var: Optional[jnp.ndarray] = None,
+  ):
     """tokens: aggregator outputs [N, P, 2C]; points [N, H, W, 3] (canonical normalized world);
     c_inv, c_var: [N, 2C] per-frame conditioning (None = no FiLM). -> joint map [N, H, W, 11]:
     0–2 type logits, 3–5 unit axis (0 where the raw axis is 0), 6–8 pivot, 9 θ, 10 d."""
@@ -80,7 +94,8 @@ class JointHead(DPTHead):
     elif c_inv is None:
       # No state signal: FiLM is off and both branches see the same fused features.
       feat = resize_bilinear_align_corners(
-          self.scratch.fuse(rn, self._hook(points, None, None)), (H, W))
+        self.scratch.fuse(rn, self._hook(points, None, None)), (H, W)
+      )
       feat = add_pos_embed(feat, W, H)
       outs = []
       for dec in (self.out_inv, self.out_var):
