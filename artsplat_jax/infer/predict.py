@@ -1,27 +1,23 @@
 """The model path: load a checkpoint, run the jitted forward, post-process into a Reconstruction.
 
-Checkpoint formats read by `load_model`, a folder with either
-  * model_config.json + params/  the orbax checkpoint of `model.weights.save_params` (what
-    `artsplat convert-weights` writes), or
-  * config.json + params.npz     the ModelConfig fields (JSON) and one array per parameter keyed
-    by its '/'-joined path (`model.flat_params`), written by `save_model` (no orbax needed).
-The bundled tiny checkpoint lives in `artsplat_jax/assets/tiny/` (`DEFAULT_CHECKPOINT`).
+Checkpoint folders (both formats, VERSION.json, the bundled `DEFAULT_CHECKPOINT` in
+`artsplat_jax/assets/tiny/`) are read and written by `model.checkpoint_formats`; `load_model`,
+`read_config` and `save_model` here are its inference entry points.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 import warnings
-import zipfile
-import zlib
 from pathlib import Path
 
 import jax
 import numpy as np
 
 from artsplat_jax.infer.reconstruction import PostConfig, Reconstruction, postprocess
+from artsplat_jax.model import checkpoint_formats
+from artsplat_jax.model.checkpoint_formats import CorruptCheckpointError, MissingCheckpointError
 
 __all__ = [
   "DEFAULT_CHECKPOINT",
@@ -38,21 +34,8 @@ __all__ = [
   "reconstruct_images",
 ]
 
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "assets" / "tiny"
-
-
-class MissingCheckpointError(FileNotFoundError):
-  """The checkpoint folder (or one of its files) does not exist."""
-
-
-class CorruptCheckpointError(ValueError):
-  """A checkpoint file exists but cannot be read (truncated, not JSON, ...)."""
-
-
-_REDO = (
-  "re-export the checkpoint (python -m artsplat_jax.train.export ...) or copy it again; "
-  "the bundled one is restored by reinstalling artsplat-jax"
-)
+# Read at call time (not bound as a default argument), so a caller may point it elsewhere.
+DEFAULT_CHECKPOINT = checkpoint_formats.DEFAULT_CHECKPOINT
 
 
 @dataclasses.dataclass
@@ -82,44 +65,9 @@ def _jitted_apply():
   return _APPLY
 
 
-def _tuplify(x):
-  if isinstance(x, list):
-    return tuple(_tuplify(v) for v in x)
-  return x
-
-
 def save_model(path, cfg, params) -> Path:
   """Write a checkpoint folder readable by `load_model` (config.json + params.npz)."""
-  from artsplat_jax import model as model_lib
-
-  path = Path(path)
-  path.mkdir(parents=True, exist_ok=True)
-  fields = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
-  from artsplat_jax import io_json
-
-  io_json.write(path / "config.json", fields)
-  flat = {k: np.asarray(v) for k, v in model_lib.flat_params(params).items()}
-  np.savez(path / "params.npz", **flat)
-  return path
-
-
-def _orbax_format(path: Path) -> bool:
-  return (path / "model_config.json").is_file() and (path / "params").is_dir()
-
-
-def _read_json(file: Path) -> dict:
-  try:
-    fields = json.loads(file.read_text())
-  except (ValueError, UnicodeDecodeError) as e:
-    raise CorruptCheckpointError(
-      f"checkpoint file {file} is not valid JSON ({e}); {_REDO}"
-    ) from None
-  if not isinstance(fields, dict):
-    raise CorruptCheckpointError(
-      f"checkpoint file {file} must hold a JSON object of model "
-      f"config fields, got {type(fields).__name__}; {_REDO}"
-    )
-  return fields
+  return checkpoint_formats.save_npz(path, cfg, params)
 
 
 def read_config(path=None):
@@ -129,39 +77,7 @@ def read_config(path=None):
   Raises MissingCheckpointError (with what to do) if the folder or a file is missing,
   CorruptCheckpointError (naming the file) if its config is unreadable.
   """
-  from artsplat_jax import model as model_lib
-
-  path = DEFAULT_CHECKPOINT if path is None else Path(path)
-  if _orbax_format(path):
-    fields, file = _read_json(path / "model_config.json"), path / "model_config.json"
-  else:
-    missing = [n for n in ("config.json", "params.npz") if not (path / n).is_file()]
-    if missing:
-      hint = (
-        " The bundled tiny checkpoint has not been trained and shipped yet; pass a "
-        "checkpoint with --checkpoint, or run with --oracle."
-        if path == DEFAULT_CHECKPOINT
-        else ""
-      )
-      raise MissingCheckpointError(
-        f"checkpoint {path}: missing {', '.join(missing)} (a "
-        "checkpoint is a folder with config.json + params.npz, "
-        "or model_config.json + params/ from convert-weights)."
-        f"{hint}"
-      )
-    file = path / "config.json"
-    fields = {k: _tuplify(v) for k, v in _read_json(file).items()}
-  known = {f.name for f in dataclasses.fields(model_lib.ModelConfig)}
-  try:
-    return model_lib.ModelConfig(**{k: v for k, v in fields.items() if k in known})
-  except (TypeError, ValueError) as e:
-    raise CorruptCheckpointError(
-      f"checkpoint file {file}: not a valid model config ({e}); {_REDO}"
-    ) from None
-
-
-# What numpy / zipfile raise for a truncated or damaged .npz (while opening or reading).
-_NPZ_ERRORS = (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError)
+  return checkpoint_formats.read_config(path, bundled=DEFAULT_CHECKPOINT)
 
 
 def load_model(path=None) -> LoadedModel:
@@ -171,60 +87,8 @@ def load_model(path=None) -> LoadedModel:
   CorruptCheckpointError naming the file if one is truncated or unreadable, ValueError if its
   parameters do not match its config.
   """
-  from artsplat_jax import model as model_lib
-
   path = DEFAULT_CHECKPOINT if path is None else Path(path)
-  cfg = read_config(path)
-  if _orbax_format(path):
-    from artsplat_jax.model import weights
-
-    try:
-      graphdef, params = weights.load_params(path, cfg)
-    except Exception as e:  # orbax raises assorted errors for damaged files
-      raise CorruptCheckpointError(
-        f"checkpoint {path / 'params'} does not restore "
-        f"({type(e).__name__}: {str(e).splitlines()[0][:300]})"
-        f"; run convert-weights again or copy it "
-        "again"
-      ) from None
-    return LoadedModel(cfg=cfg, graphdef=graphdef, params=params, path=path)
-  npz = path / "params.npz"
-
-  def damaged(e):
-    return CorruptCheckpointError(
-      f"checkpoint file {npz} is truncated or damaged ({type(e).__name__}: {e}); {_REDO}"
-    )
-
-  graphdef, params = model_lib.init(cfg, 0)
-  try:
-    stored = np.load(npz)
-    names = set(stored.files)
-  except _NPZ_ERRORS as e:
-    raise damaged(e) from None
-  flat = model_lib.flat_params(params)
-  absent = sorted(set(flat) - names)
-  extra = sorted(names - set(flat))
-  if absent or extra:
-    raise ValueError(
-      f"checkpoint {path}: parameters do not match the config (missing "
-      f"{absent[:5]}{'...' if len(absent) > 5 else ''}, unexpected "
-      f"{extra[:5]}{'...' if len(extra) > 5 else ''})"
-    )
-
-  def take(p, leaf):
-    try:
-      arr = stored[model_lib.param_path(p)]
-    except _NPZ_ERRORS as e:
-      raise damaged(e) from None
-    if arr.shape != leaf.shape:
-      raise ValueError(
-        f"checkpoint {path}: {model_lib.param_path(p)} has shape "
-        f"{arr.shape}, the config needs {leaf.shape}"
-      )
-    return jax.numpy.asarray(arr, leaf.dtype)
-
-  with stored:
-    params = jax.tree_util.tree_map_with_path(take, params)
+  cfg, graphdef, params = checkpoint_formats.load_checkpoint(path, bundled=DEFAULT_CHECKPOINT)
   return LoadedModel(cfg=cfg, graphdef=graphdef, params=params, path=path)
 
 

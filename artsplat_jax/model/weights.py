@@ -1,4 +1,5 @@
-"""Import VGGT / AnySplat PyTorch state dicts into ArtSplat params, and save/load checkpoints.
+"""Import VGGT / AnySplat PyTorch state dicts into ArtSplat params (saved by
+`model.checkpoint_formats.save_params`, re-exported here with `load_params` / `load_config`).
 
 Names: our parameter paths equal the PyTorch state-dict names with '.' -> '/' (the modules are
 built that way), after stripping AnySplat's `encoder.` prefix. Layouts are converted by the type
@@ -32,11 +33,28 @@ from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from flax import nnx
 
-from artsplat_jax import io_json
 from artsplat_jax.model.artsplat import abstract_init, init, param_path, weight_layouts
+from artsplat_jax.model.checkpoint_formats import load_config, load_params, save_params
 from artsplat_jax.model.config import ModelConfig
+
+# The orbax checkpoint functions live in `model.checkpoint_formats` (with the npz format);
+# they stay importable from here, where `convert-weights` always found them.
+__all__ = [
+  "ConversionReport",
+  "convert_state_dict",
+  "layout_shape",
+  "load_config",
+  "load_params",
+  "main",
+  "manifest_coverage",
+  "module_kinds",
+  "read_safetensors",
+  "read_state_dict",
+  "save_params",
+  "source_to_path",
+  "to_our_layout",
+]
 
 # Parameters no public checkpoint provides (ArtSplat's additions).
 NEW_PART_PATTERNS = (r"^aggregator/state_token$", r"^csa/", r"^joint_head/", r"/lora_[ab]$")
@@ -253,40 +271,6 @@ def manifest_coverage(manifest: Mapping[str, Sequence[int]], cfg: ModelConfig):
   have = {source_to_path(n) for n in mapped}
   missing = [p for p in ours if p not in have and not _is_new(p)]
   return mapped, unexpected, mismatch, missing
-
-
-# ------------------------------------------------------------------ checkpoints
-def save_params(params, directory, cfg: ModelConfig) -> Path:
-  """Write params as an orbax checkpoint at `directory/params` and the config as JSON."""
-  import orbax.checkpoint as ocp
-
-  directory = Path(directory).absolute()
-  directory.mkdir(parents=True, exist_ok=True)
-  pure = nnx.State(params).to_pure_dict() if not isinstance(params, dict) else params
-  with ocp.StandardCheckpointer() as ckptr:
-    ckptr.save(directory / "params", pure, force=True)
-  io_json.write(directory / "model_config.json", dataclasses.asdict(cfg))
-  return directory
-
-
-def load_config(directory) -> ModelConfig:
-  """The ModelConfig saved next to a checkpoint."""
-  return ModelConfig(**json.loads((Path(directory) / "model_config.json").read_text()))
-
-
-def load_params(directory, cfg: Optional[ModelConfig] = None):
-  """Restore (graphdef, params) written by `save_params` (config from the checkpoint if None)."""
-  import orbax.checkpoint as ocp
-
-  directory = Path(directory).absolute()
-  cfg = cfg or load_config(directory)
-  graphdef, shapes = abstract_init(cfg)
-  target = nnx.State(shapes).to_pure_dict()
-  with ocp.StandardCheckpointer() as ckptr:
-    restored = ckptr.restore(directory / "params", target)
-  state = nnx.State(shapes)
-  nnx.replace_by_pure_dict(state, restored)
-  return graphdef, state
 
 
 # ------------------------------------------------------------------ CLI

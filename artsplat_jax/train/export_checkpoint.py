@@ -1,0 +1,101 @@
+"""Export a training run's parameters as an inference checkpoint (config.json + params.npz).
+
+  python -m artsplat_jax.train.export --config=configs/tiny_stage1.py \
+      --workdir=/work/runs/tiny_stage1 --out=artsplat_jax/assets/tiny [--step=N] [-v 0]
+
+(`train/export.py` is only that command's name; the code is this module.) It prints one line;
+absl's `-v 0` (`--verbosity=0`) shows orbax's INFO log as well.
+
+The output folder (written by `model.checkpoint_formats`) is what
+`artsplat_jax.infer.predict.load_model` reads (and what `artsplat demo` / `reconstruct` use by
+default when written to artsplat_jax/assets/tiny). Next to the parameters it writes VERSION.json: the package version, the git commit, the training step, the
+config and the exact command, so a shipped checkpoint says where it came from.
+"""
+
+import datetime
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+
+from artsplat_jax.model import checkpoint_formats
+
+
+def _git_commit() -> str:
+  try:
+    return subprocess.run(
+      ["git", "rev-parse", "HEAD"],
+      capture_output=True,
+      text=True,
+      cwd=Path(__file__).resolve().parent,
+      check=True,
+    ).stdout.strip()
+  except (OSError, subprocess.CalledProcessError):
+    return "unknown"
+
+
+def export(config, workdir, out, step=None, *, extra=None) -> Path:
+  """Restore the parameters of `workdir`'s checkpoint `step` (default: latest) into `out`.
+
+  Only the parameters travel (no optimizer state), in float32. Returns the output path.
+  """
+  from artsplat_jax import __version__
+  from artsplat_jax.train import loop, sharding
+  from artsplat_jax.train.checkpoint import Checkpointer
+
+  workdir = Path(workdir)
+  ckpt = Checkpointer(workdir / "checkpoints", async_save=False)
+  steps = ckpt.all_steps()
+  if not steps:
+    raise FileNotFoundError(f"{workdir}/checkpoints holds no checkpoint to export")
+  step = max(steps) if step is None else int(step)
+  if step not in steps:
+    raise ValueError(f"{workdir}: no checkpoint at step {step} (have {sorted(steps)})")
+  mesh = sharding.make_mesh(1, 1, devices=jax.devices()[:1])
+  setup = loop.build(config, mesh, abstract_only=True)
+  state = ckpt.restore_state_only(step, setup.state)
+  ckpt.close()
+  out = checkpoint_formats.save_npz(out, setup.model_cfg, jax.device_get(state.params))
+  stamp = dict(
+    artsplat_jax=__version__,
+    git_commit=_git_commit(),
+    step=step,
+    workdir=str(workdir),
+    exported=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    config=json.loads(config.to_json_best_effort()),
+  )
+  stamp.update(extra or {})
+  checkpoint_formats.write_version(out, stamp)
+  return out
+
+
+def main(argv=None):
+  from absl import app, flags
+  from ml_collections import config_flags
+
+  config_flags.DEFINE_config_file("config", None, "The run's experiment config.", lock_config=True)
+  flags.DEFINE_string("workdir", None, "The run's work directory.")
+  flags.DEFINE_string("out", None, "Output checkpoint folder.")
+  flags.DEFINE_integer("step", None, "Checkpoint step (default: latest).")
+  flags.DEFINE_string("command", "", "The training command(s) to record in VERSION.json.")
+  flags.mark_flags_as_required(["config", "workdir", "out"])
+  FLAGS = flags.FLAGS
+
+  def _main(_):
+    from absl import logging
+
+    # orbax logs every checkpoint read at INFO through absl: keep the console to our line unless
+    # absl's own -v / --verbosity asks for more (e.g. -v 0 for INFO).
+    if not FLAGS["verbosity"].present:
+      logging.set_verbosity(logging.WARNING)
+    extra = {"command": FLAGS.command} if FLAGS.command else None
+    out = export(FLAGS.config, FLAGS.workdir, FLAGS.out, FLAGS.step, extra=extra)
+    print(f"[export] wrote {out}")
+
+  app.run(_main, argv=argv if argv is not None else sys.argv)
+
+
+if __name__ == "__main__":
+  main()
