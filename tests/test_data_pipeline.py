@@ -124,9 +124,10 @@ def test_eval_layout_and_gt_meshes(root):
     28,
   )
   # targets are in the same canonical frame: their depth unprojects onto the GT meshes
-  from artsplat_jax.data.example import world_points
+  from artsplat_jax.data.example import gt_part_meshes, world_points
 
-  meshes = pipeline.gt_part_meshes(ex, 1)
+  assert pipeline.gt_part_meshes is gt_part_meshes  # the old import path still works
+  meshes = gt_part_meshes(ex, 1)
   allm = trimesh.util.concatenate([m for m in meshes if len(m.faces)])
   pts = world_points(ex["target_depth"][1], ex["target_extrinsics"][1], ex["target_intrinsics"][1])
   fg = ex["target_depth"][1] > 0

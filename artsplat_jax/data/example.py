@@ -17,6 +17,7 @@ import numpy as np
 
 from artsplat_jax import geometry
 from artsplat_jax.data import joint_map as jm
+from artsplat_jax.data.assets import load_object
 
 # jit once per shape: eager jnp would compile every primitive separately for each new shape.
 _unproject = jax.jit(geometry.unproject_depth)
@@ -142,3 +143,30 @@ def world_to_canonical(extri0, rbar) -> np.ndarray:
   M[:3, :4] = np.asarray(extri0, np.float64)
   M[:3, :] /= float(rbar)
   return M
+
+
+def gt_part_meshes(example: dict, state: int, **load_kwargs):
+  """GT per-part meshes (list[trimesh], index 0 base) of an eval example at its state `state`,
+  in the example's canonical normalized frame.
+
+  example: an eval example (`pipeline.load_eval_example`: object_dir, world_to_canonical
+  [4, 4], center [3], scale, eval_states [2, J]); the object's meshes are taken from object
+  units to the renderer's world (centre, scale) and then to canonical (world_to_canonical).
+  load_kwargs go to `assets.load_object`."""
+  obj = load_object(example["object_dir"], **load_kwargs)
+  M = np.asarray(example["world_to_canonical"]) @ _normalization_matrix(
+    example["center"], example["scale"]
+  )
+  out = []
+  for m in obj.meshes_at(example["eval_states"][state]):
+    m = m.copy()
+    m.apply_transform(M)
+    out.append(m)
+  return out
+
+
+def _normalization_matrix(center, scale):
+  N = np.eye(4) * float(scale)
+  N[3, 3] = 1.0
+  N[:3, 3] = -np.asarray(center, np.float64) * float(scale)
+  return N

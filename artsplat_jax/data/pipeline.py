@@ -23,7 +23,11 @@ import numpy as np
 from artsplat_jax.data import build, cameras, render, resample, store
 from artsplat_jax.data import joint_map as jm
 from artsplat_jax.data.assets import load_object
-from artsplat_jax.data.example import assemble_example, world_to_canonical
+from artsplat_jax.data.example import (  # noqa: F401  gt_part_meshes: its old import path
+  assemble_example,
+  gt_part_meshes,
+  world_to_canonical,
+)
 from artsplat_jax.data.procedural import CATEGORIES, generate_object
 
 
@@ -330,28 +334,6 @@ def load_eval_example(
     eval_states=rec.joints()[4],
   )
   return ex
-
-
-def gt_part_meshes(example: dict, state: int, **load_kwargs):
-  """GT per-part meshes (list[trimesh], index 0 base) of an eval example at its state `state`,
-  in the example's canonical normalized frame."""
-  obj = load_object(example["object_dir"], **load_kwargs)
-  M = np.asarray(example["world_to_canonical"]) @ _normalization_matrix(
-    example["center"], example["scale"]
-  )
-  out = []
-  for m in obj.meshes_at(example["eval_states"][state]):
-    m = m.copy()
-    m.apply_transform(M)
-    out.append(m)
-  return out
-
-
-def _normalization_matrix(center, scale):
-  N = np.eye(4) * float(scale)
-  N[3, 3] = 1.0
-  N[:3, 3] = -np.asarray(center, np.float64) * float(scale)
-  return N
 
 
 # ---------------------------------------------------------------------------------------------

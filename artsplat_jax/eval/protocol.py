@@ -121,7 +121,7 @@ def evaluate_reconstruction(
   """Metrics of one reconstruction against its eval example (see module docstring).
 
   gt_meshes: state -> list[trimesh] per GT link in the canonical frame (default:
-    `data.pipeline.gt_part_meshes` when the example names its object folder).
+    `data.example.gt_part_meshes` when the example names its object folder).
   """
   rng = np.random.default_rng(cfg.seed)
   gts = gt_joints(example)
@@ -149,7 +149,7 @@ def evaluate_reconstruction(
   ps, ss, pseen = [], [], []
   cd = {"cd_s": [], "cd_m": [], "cd_w": []}
   if gt_meshes is None and cfg.geometry and "object_dir" in example:
-    from artsplat_jax.data.pipeline import gt_part_meshes
+    from artsplat_jax.data.example import gt_part_meshes
 
     def gt_meshes(s):
       return gt_part_meshes(example, s)
