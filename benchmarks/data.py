@@ -9,7 +9,7 @@ over procedural objects of every category, with `--workers` processes rendering 
 target is >= 2 M rays/s on 2 cores). A "ray" is an output pixel: the renderer casts only the
 rays that can hit the object (`render.candidate_pixels`; the rest are known background, same
 image), and the fraction actually cast is printed too. `--batch V` renders V views of a state per
-`render_views` call (the builder renders 48); `--reference` times `render_frame_reference` (every
+`raycast_views` call (the builder renders 48); `--reference` times `render_frame_reference` (every
 ray cast, the renderer before the fast path). `build`: wall time of the builder CLI for N
 procedural objects x 16 states x 48 views (target: 100 objects at 128^2 in <= 15 min on 2 cores).
 """
@@ -63,7 +63,7 @@ def _render_worker(args):
       m = 1
     else:
       m = min(batch, frames - f)
-      out = render.render_views(sc, None, ex[np.arange(f, f + m) % len(ex)], K, size, size)
+      out = render.raycast_views(sc, None, ex[np.arange(f, f + m) % len(ex)], K, size, size)
     n += m * size * size
     hits += int((out["part"] >= 0).sum())
     f += m
@@ -82,7 +82,7 @@ def bench_rays(a):
   how = (
     "render_frame_reference"
     if a.reference
-    else f"render_views x {a.batch}"
+    else f"raycast_views x {a.batch}"
     if a.batch > 1
     else "render_frame"
   )
@@ -179,7 +179,7 @@ def main(argv=None):
   r.add_argument("--workers", type=int, default=2)
   r.add_argument("--frames", type=int, default=96)
   r.add_argument(
-    "--batch", type=int, default=1, help="views per render_views call (1: render_frame)"
+    "--batch", type=int, default=1, help="views per raycast_views call (1: render_frame)"
   )
   r.add_argument("--reference", action="store_true", help="time render_frame_reference instead")
   b = sub.add_parser("build")

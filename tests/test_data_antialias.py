@@ -106,7 +106,7 @@ def test_k1_is_render_frame_and_odd_k_keeps_centre_ray_depth_and_labels(tmp_path
       assert np.all(aa["part"][aa["coverage"] == 0] == -1)
       assert np.all(aa["part"][inner] >= 0)
       assert np.all(aa["rgb"][aa["coverage"] == 0] == 1.0)
-  views = antialias.render_views_aa(scene, None, ext, K, 28, 28, 3)
+  views = antialias.raycast_views_aa(scene, None, ext, K, 28, 28, 3)
   assert views["rgb"].shape == (2, 28, 28, 3) and views["coverage"].shape == (2, 28, 28)
 
 

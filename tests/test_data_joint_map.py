@@ -28,7 +28,7 @@ def _example(obj, rng, S=2, V=3, fov=45.0):
   for _s, sc in zip(states, scenes):
     ex, _, _ = cameras.training_cameras(rng, cameras.camera_distance(r, fov))
     ex = ex[rng.choice(48, V, replace=False)]
-    out = render.render_views(sc, None, ex, K, H, W)
+    out = render.raycast_views(sc, None, ex, K, H, W)
     for k in frames:
       frames[k].append(out[k])
     extri.append(ex)

@@ -160,7 +160,7 @@ def test_fast_render_is_bit_identical_to_reference(tmp_path, which):
       scene = render.build_scene(obj, plan["states"][s], plan["center"], plan["scale"])
       views = np.sort(rng.choice(plan["extrinsics"].shape[1], 12, replace=False))
       ex = plan["extrinsics"][s, views]
-      batch = render.render_views(scene, None, ex, K, H, W)
+      batch = render.raycast_views(scene, None, ex, K, H, W)
       for i, e in enumerate(ex):
         ref = render.render_frame_reference(scene, None, e, K, H, W)
         assert (ref["part"] >= 0).any()
@@ -168,7 +168,7 @@ def test_fast_render_is_bit_identical_to_reference(tmp_path, which):
         _assert_same({k: v[i] for k, v in batch.items()}, ref, (obj.name, s, i, "views"))
   # from the object (scene built inside), with per-view K [V, 3, 3]
   K = cameras.intrinsics(40, 40, plan["fov"])
-  out = render.render_views(
+  out = render.raycast_views(
     obj, plan["states"][1], plan["extrinsics"][1, :3], np.stack([K] * 3), 40, 40
   )
   for i in range(3):
@@ -182,7 +182,7 @@ def test_fast_render_close_and_inside_cameras(tmp_path):
   scene = render.build_scene(obj, np.full(len(obj.joints), 0.7))
   K = cameras.intrinsics(40, 40, 60.0)
   exs = cameras.look_at([0.0, 30.0, 10.0, 45.0], [10.0, -60.0, 100.0, 30.0], [0.05, 0.3, 0.6, 9.0])
-  out = render.render_views(scene, None, exs, K, 40, 40)
+  out = render.raycast_views(scene, None, exs, K, 40, 40)
   for i, e in enumerate(exs):
     ref = render.render_frame_reference(scene, None, e, K, 40, 40)
     _assert_same({k: v[i] for k, v in out.items()}, ref, i)

@@ -166,7 +166,7 @@ def test_fast_encoder_decodes_like_the_old_one(tmp_path):
   obj = load_object(generate_object("oven", 1, tmp_path / "o"))
   plan = build.plan_object(obj, "train", 0, num_states=2)
   K = cameras.intrinsics(30, 44, plan["fov"])
-  out = render.render_views(obj, plan["states"][1], plan["extrinsics"][1, :6], K, 30, 44)
+  out = render.raycast_views(obj, plan["states"][1], plan["extrinsics"][1, :6], K, 30, 44)
   out["depth"][5] = 0.0  # a frame without foreground
   out["part"][5] = -1
   batch = store.encode_frames(out["rgb"], out["depth"], out["part"])

@@ -123,7 +123,7 @@ def test_oracle_recovers_the_joints_of_a_multi_part_object(tmp_path):
   from artsplat_jax import geometry
   from artsplat_jax.eval.matching import JointSpec, match_parts
   from artsplat_jax.eval.protocol import gt_joints
-  from artsplat_jax.infer.articulate import articulate_to
+  from artsplat_jax.infer.articulate_recon import articulate_to
 
   gts = gt_joints(ex)
   m = match_parts(

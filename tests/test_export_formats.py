@@ -8,7 +8,7 @@ from _infer_helpers import synthetic_preds
 from plyfile import PlyData
 
 from artsplat_jax.infer import export
-from artsplat_jax.infer.articulate import articulate_to
+from artsplat_jax.infer.articulate_recon import articulate_to
 from artsplat_jax.infer.reconstruction import PostConfig, postprocess
 from artsplat_jax.infer.rendering import render_gaussians
 

@@ -7,7 +7,7 @@ import trimesh
 from _infer_helpers import synthetic_preds
 
 from artsplat_jax.infer import export
-from artsplat_jax.infer.articulate import articulate_to
+from artsplat_jax.infer.articulate_recon import articulate_to
 from artsplat_jax.infer.reconstruction import PostConfig, postprocess
 
 

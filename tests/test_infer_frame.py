@@ -96,7 +96,7 @@ def test_transformed_reconstruction_renders_the_same_images():
   E[:, :3] = ext
   ext_new = (E @ np.linalg.inv(T))[:, :3].astype(np.float32)  # the same cameras, new frame
   np.testing.assert_allclose(moved.extrinsics[0, 0], ext_new[0], atol=1e-6)
-  from artsplat_jax.infer.articulate import articulate_to
+  from artsplat_jax.infer.articulate_recon import articulate_to
 
   for t in (0.0, 1.0):
     a = render_gaussians(articulate_to(rec, t), ext, K, 64, 64)

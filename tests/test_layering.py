@@ -145,9 +145,11 @@ def test_the_checks_can_fail(tmp_path):
 @pytest.mark.parametrize(
   "old,new",
   [
-    ("artsplat_jax.train.articulate", "artsplat_jax.geometry.parts"),
     ("artsplat_jax.losses.consistency", "artsplat_jax.geometry.parts"),
     ("artsplat_jax.eval.meshing", "artsplat_jax.geometry.surfaces"),
+    ("artsplat_jax.data.pipeline", "artsplat_jax.data.example"),
+    ("artsplat_jax.model.weights", "artsplat_jax.model.checkpoint_formats"),
+    ("artsplat_jax.infer.predict", "artsplat_jax.model.checkpoint_formats"),
   ],
 )
 def test_moved_functions_keep_their_old_import_paths(old, new):
@@ -155,9 +157,15 @@ def test_moved_functions_keep_their_old_import_paths(old, new):
 
   old_mod, new_mod = importlib.import_module(old), importlib.import_module(new)
   names = {
-    "artsplat_jax.train.articulate": ("part_means", "part_joints", "gaussians_to_state"),
     "artsplat_jax.losses.consistency": ("part_means",),
     "artsplat_jax.eval.meshing": ("density_mesh",),
+    "artsplat_jax.data.pipeline": ("gt_part_meshes",),
+    "artsplat_jax.model.weights": ("save_params", "load_params", "load_config"),
+    "artsplat_jax.infer.predict": (
+      "DEFAULT_CHECKPOINT",
+      "MissingCheckpointError",
+      "CorruptCheckpointError",
+    ),
   }[old]
   for name in names:
     assert getattr(old_mod, name) is getattr(new_mod, name), name

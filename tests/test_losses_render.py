@@ -8,9 +8,9 @@ import ml_collections
 import numpy as np
 
 from artsplat_jax import geometry as geo
+from artsplat_jax.geometry.parts import gaussians_to_state, part_joints
 from artsplat_jax.losses.render import render_loss
 from artsplat_jax.model import Gaussians
-from artsplat_jax.train.articulate import gaussians_to_state, part_joints
 
 S, V, H, W, K = 2, 1, 14, 14, 4
 

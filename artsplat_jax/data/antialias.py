@@ -25,7 +25,7 @@ import numpy as np
 
 from artsplat_jax.data import render
 
-__all__ = ["supersampled_intrinsics", "render_frame_aa", "render_views_aa"]
+__all__ = ["supersampled_intrinsics", "render_frame_aa", "raycast_views_aa"]
 
 
 def supersampled_intrinsics(K, k: int) -> np.ndarray:
@@ -74,7 +74,7 @@ def render_frame_aa(obj_or_scene, s, extri, K, H: int, W: int, k: int = 3) -> di
   return dict(rgb=rgb.astype(np.float32), depth=depth, part=part, coverage=cov.astype(np.float32))
 
 
-def render_views_aa(obj_or_scene, s, extris, Ks, H, W, k: int = 3) -> dict:
+def raycast_views_aa(obj_or_scene, s, extris, Ks, H, W, k: int = 3) -> dict:
   """render_frame_aa over views: extris [V, 3, 4], Ks [V, 3, 3] (or [3, 3]) -> dict of [V, ...]."""
   scene = (
     obj_or_scene

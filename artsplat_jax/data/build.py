@@ -158,11 +158,11 @@ def build_object(job: dict) -> dict:
     for s in range(S):  # one scene (and BVH) per state
       scene = render.build_scene(obj, plan["states"][s], plan["center"], plan["scale"])
       if job.get("supersample", 1) > 1:  # k x k rays per pixel (depth/part: centre ray)
-        out = antialias.render_views_aa(
+        out = antialias.raycast_views_aa(
           scene, None, plan["extrinsics"][s], K, H, W, job["supersample"]
         )
       else:  # all views of the state cast in one batch
-        out = render.render_views(scene, None, plan["extrinsics"][s], K, H, W)
+        out = render.raycast_views(scene, None, plan["extrinsics"][s], K, H, W)
       w.add_views(s, out["rgb"], out["depth"], out["part"])
     w.close()
     return dict(name=name, ok=True, error=None, seconds=time.time() - t0)

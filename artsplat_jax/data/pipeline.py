@@ -372,7 +372,7 @@ class RenderProceduralExample(grain.transforms.RandomMap):
       for s in st:
         vs = rng.choice(plan["extrinsics"].shape[1], self.V, replace=False)
         scene = render.build_scene(obj, plan["states"][s], plan["center"], plan["scale"])
-        out = render.render_views(scene, None, plan["extrinsics"][s, vs], K, H, W)
+        out = render.raycast_views(scene, None, plan["extrinsics"][s, vs], K, H, W)
         for k in fr:
           fr[k].append(out[k])
         ext.append(plan["extrinsics"][s, vs])

@@ -398,18 +398,18 @@ def render_frame(obj_or_scene, s, extri, K, H: int, W: int) -> dict:
   return {k: v[0] for k, v in out.items()}
 
 
-def render_views(obj_or_scene, s, extris, Ks, H, W) -> dict:
+def raycast_views(obj_or_scene, s, extris, Ks, H, W) -> dict:
   """render_frame over views: extris [V, 3, 4], Ks [V, 3, 3] (or [3, 3]) -> dict of [V, ...].
 
   Same frames as a loop of `render_frame`, cast in one batch (one embree call, one shading
   pass)."""
-  H, W = _check_size("render_views", H, W)
+  H, W = _check_size("raycast_views", H, W)
   extris = np.asarray(extris, np.float64)
   if extris.ndim != 3 or len(extris) == 0:
-    raise ValueError(f"render_views: extris must be [V, 3, 4] with V >= 1, got {extris.shape}")
+    raise ValueError(f"raycast_views: extris must be [V, 3, 4] with V >= 1, got {extris.shape}")
   Ks = np.broadcast_to(np.asarray(Ks, np.float64), (len(extris), 3, 3))
   for e, k in zip(extris, Ks):
-    _check_camera("render_views", e, k)
+    _check_camera("raycast_views", e, k)
   scene = obj_or_scene if isinstance(obj_or_scene, RenderScene) else build_scene(obj_or_scene, s)
   return _render(scene, extris, Ks, H, W)
 

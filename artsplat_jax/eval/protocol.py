@@ -30,7 +30,7 @@ from artsplat_jax.eval.meshing import sample_surface, tsdf_fusion
 from artsplat_jax.eval.metrics import chamfer, psnr, psnr_masked, ssim
 from artsplat_jax.eval.visibility import seen_mask
 from artsplat_jax.geometry.surfaces import density_mesh
-from artsplat_jax.infer.articulate import articulate_to
+from artsplat_jax.infer.articulate_recon import articulate_to
 from artsplat_jax.infer.reconstruction import Reconstruction
 from artsplat_jax.infer.rendering import render_gaussians
 from artsplat_jax.splat import EPS2D

@@ -16,7 +16,7 @@ import numpy as np
 from plyfile import PlyData, PlyElement
 
 from artsplat_jax import io_json
-from artsplat_jax.infer.articulate import _filled_values, articulate_to, part_targets
+from artsplat_jax.infer.articulate_recon import _filled_values, articulate_to, part_targets
 from artsplat_jax.infer.reconstruction import Reconstruction
 from artsplat_jax.infer.reconstruction_file import save_reconstruction
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from artsplat_jax.infer.articulate import articulate_to
+from artsplat_jax.infer.articulate_recon import articulate_to
 from artsplat_jax.infer.reconstruction import Reconstruction
 from artsplat_jax.splat import EPS2D
 
