@@ -325,11 +325,41 @@ def load_object(
   Returns: ArticulatedObject (joints in the root-link frame, original units).
   Raises AssetError (a ValueError) naming the object and file for bad XML, missing or escaping
   mesh paths, unsupported joints or chains.
+
+  Steps (each its own function, in this order, so errors come in this order too): check the
+  arguments, parse the URDF, validate its joint types, resolve which joint moves each link
+  (slider+ helpers, chains), the joints' frames, the mesh pieces.
   """
   folder = Path(folder)
   name = folder.name
+  continuous = _check_arguments(folder, continuous_range, slider_plus)
+  urdf_path, urdf = _parse_urdf(folder)
+  _validate_joint_types(urdf.robot, f"object {name} ({urdf_path.name})")
+  limits = _Limits(continuous, f"object {name} ({urdf_path.name})")
+  part_joint, locked = _resolve_part_joints(urdf, name, limits, slider_plus, slider_plus_lock)
+  # Joints: one per moving part, in URDF joint order (stable numbering).
+  moving = [
+    j
+    for j in urdf.robot.joints
+    if j.type != "fixed" and j.name not in locked and any(pj is j for pj in part_joint.values())
+  ]
+  joints = _joint_frames(urdf, moving, locked, limits, name)
+  part_of_link = _part_of_link(part_joint, moving)
+  part_links = [[] for _ in range(len(joints) + 1)]
+  for link in urdf.robot.links:
+    part_links[part_of_link[link.name]].append(link.name)
+  pieces = []
+  if load_meshes:
+    pieces = _load_pieces(urdf.robot, part_of_link, folder)
+    if not pieces:
+      raise AssetError(f"object {name}: no visual meshes in {urdf_path.name}")
+  return ArticulatedObject(folder, name, urdf, joints, part_links, pieces, locked)
+
+
+def _check_arguments(folder: Path, continuous_range, slider_plus) -> tuple:
+  """The folder exists and the options are valid -> continuous_range as (lower, upper) floats."""
   if not folder.is_dir():
-    raise AssetError(f"object {name}: folder {folder} does not exist")
+    raise AssetError(f"object {folder.name}: folder {folder} does not exist")
   if slider_plus not in ("prismatic", "revolute", "reject"):
     raise ValueError(
       f"load_object: slider_plus must be prismatic|revolute|reject, got {slider_plus!r}"
@@ -337,6 +367,12 @@ def load_object(
   lo_c, hi_c = map(float, continuous_range)
   if not lo_c < hi_c:
     raise ValueError(f"load_object: continuous_range must be increasing, got {continuous_range}")
+  return lo_c, hi_c
+
+
+def _parse_urdf(folder: Path):
+  """(urdf path, yourdfpy.URDF without meshes) of an object folder; AssetError on bad XML."""
+  name = folder.name
   urdf_path = _find_urdf(folder)
   try:  # strict parse first: yourdfpy silently falls back to lxml's recover mode
     etree.parse(str(urdf_path), etree.XMLParser(recover=False))
@@ -352,47 +388,61 @@ def load_object(
     )
   except Exception as e:  # lxml / yourdfpy validation errors
     raise AssetError(f"object {name}: cannot parse {urdf_path}: {type(e).__name__}: {e}") from e
-  robot = urdf.robot
-  joints_by_child = {j.child: j for j in robot.joints}
-  link_names = [l.name for l in robot.links]
+  return urdf_path, urdf
+
+
+def _validate_joint_types(robot, where: str) -> None:
   for j in robot.joints:
     if j.type not in ("fixed", "revolute", "continuous", "prismatic"):
-      raise AssetError(
-        f"object {name} ({urdf_path.name}): joint {j.name} has unsupported type {j.type!r}"
-      )
+      raise AssetError(f"{where}: joint {j.name} has unsupported type {j.type!r}")
 
-  def limits(j):
+
+class _Limits:
+  """limits(urdf joint) -> (lower, upper): the URDF limits (finite, increasing) or, for a
+  continuous joint, the continuous range. where: "object NAME (FILE)" for the errors."""
+
+  def __init__(self, continuous: tuple, where: str):
+    self.continuous, self.where = continuous, where
+
+  def __call__(self, j) -> tuple:
     if j.type == "continuous":
-      return lo_c, hi_c
+      return self.continuous
     if j.limit is None or j.limit.lower is None or j.limit.upper is None:
-      raise AssetError(f"object {name} ({urdf_path.name}): joint {j.name} ({j.type}) has no limits")
+      raise AssetError(f"{self.where}: joint {j.name} ({j.type}) has no limits")
     lo, hi = float(j.limit.lower), float(j.limit.upper)
     if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
-      raise AssetError(
-        f"object {name} ({urdf_path.name}): joint {j.name} has bad limits [{lo}, {hi}]"
-      )
+      raise AssetError(f"{self.where}: joint {j.name} has bad limits [{lo}, {hi}]")
     return lo, hi
 
-  def actuated_path(link):
-    """Actuated joints from the root down to `link` (root first)."""
-    path = []
-    seen = set()
-    while link in joints_by_child:
-      if link in seen:
-        raise AssetError(f"object {name}: kinematic loop at link {link}")
-      seen.add(link)
-      j = joints_by_child[link]
-      if j.type != "fixed":
-        path.append(j)
-      link = j.parent
-    return path[::-1]
 
-  # Resolve slider+ helpers and reject chains.
+def _actuated_path(link: str, joints_by_child: dict, name: str) -> list:
+  """Actuated URDF joints from the root down to `link` (root first)."""
+  path = []
+  seen = set()
+  while link in joints_by_child:
+    if link in seen:
+      raise AssetError(f"object {name}: kinematic loop at link {link}")
+    seen.add(link)
+    j = joints_by_child[link]
+    if j.type != "fixed":
+      path.append(j)
+    link = j.parent
+  return path[::-1]
+
+
+def _resolve_part_joints(urdf, name, limits, slider_plus, slider_plus_lock):
+  """Which URDF joint moves each link -> ({link: joint | None (base)}, {locked joint: q}).
+
+  A slider+ (see module docstring) keeps one DOF and locks the other; a longer chain of
+  actuated joints raises AssetError.
+  """
+  robot = urdf.robot
+  joints_by_child = {j.child: j for j in robot.joints}
   locked: dict[str, float] = {}
   part_joint: dict[str, object] = {}  # link -> the URDF joint that moves its part (or None)
   visual_links = {l.name for l in robot.links if l.visuals}
-  for ln in link_names:
-    path = actuated_path(ln)
+  for ln in [l.name for l in robot.links]:
+    path = _actuated_path(ln, joints_by_child, name)
     path = [j for j in path if j.name not in locked]
     if len(path) == 2 and _is_slider_plus(urdf, path, visual_links):
       pri, rot = path
@@ -415,12 +465,12 @@ def load_object(
         f"supported"
       )
     part_joint[ln] = path[0] if path else None
+  return part_joint, locked
 
-  # Joints: one per moving part, in URDF joint order (stable numbering).
-  moving = []
-  for j in robot.joints:
-    if j.type != "fixed" and j.name not in locked and any(pj is j for pj in part_joint.values()):
-      moving.append(j)
+
+def _joint_frames(urdf, moving, locked, limits, name) -> list[Joint]:
+  """The moving URDF joints as `Joint`s: axis and pivot in the root-link frame, taken with
+  every joint at its lower limit (locked ones at their locked value)."""
   base = urdf.base_link
   urdf.update_cfg({**{j.name: limits(j)[0] for j in moving}, **locked})
   joints = []
@@ -445,51 +495,54 @@ def load_object(
         child_link=j.child,
       )
     )
-  part_of_joint = {j.name: k + 1 for k, j in enumerate(moving)}
-  part_links = [[] for _ in range(len(joints) + 1)]
-  for ln in link_names:
-    pj = part_joint[ln]
-    part_links[0 if pj is None else part_of_joint[pj.name]].append(ln)
+  return joints
 
+
+def _part_of_link(part_joint: dict, moving: list) -> dict:
+  """{link name: part index} (0 base, k = moved by moving[k - 1])."""
+  part_of_joint = {j.name: k + 1 for k, j in enumerate(moving)}
+  return {ln: 0 if pj is None else part_of_joint[pj.name] for ln, pj in part_joint.items()}
+
+
+def _load_pieces(robot, part_of_link: dict, folder: Path) -> list[Piece]:
+  """Every visual mesh of every link as `Piece`s (link frame, visual origin and scale
+  applied), in link then visual then file-geometry order; each file is read once."""
+  name = folder.name
   pieces = []
-  if load_meshes:
-    cache = {}
-    for link in robot.links:
-      pj = part_joint[link.name]
-      part = 0 if pj is None else part_of_joint[pj.name]
-      for vis in link.visuals:
-        geom = vis.geometry
-        if geom is None or geom.mesh is None:
-          raise AssetError(
-            f"object {name}: link {link.name} visual {vis.name} is not a mesh "
-            f"(primitives are not supported)"
+  cache = {}
+  for link in robot.links:
+    part = part_of_link[link.name]
+    for vis in link.visuals:
+      geom = vis.geometry
+      if geom is None or geom.mesh is None:
+        raise AssetError(
+          f"object {name}: link {link.name} visual {vis.name} is not a mesh "
+          f"(primitives are not supported)"
+        )
+      path = _resolve_mesh_path(folder, name, geom.mesh.filename)
+      if path not in cache:
+        cache[path] = (_load_mesh_file(path, name), _parse_mtl_textures(path, folder, name))
+      T = np.asarray(vis.origin if vis.origin is not None else np.eye(4), np.float64)
+      scale = geom.mesh.scale
+      S = np.ones(3) if scale is None else np.broadcast_to(np.asarray(scale, np.float64), (3,))
+      geoms, textures = cache[path]
+      for g in geoms:
+        uv, tex, color, fcol = _material_of(g, textures)
+        v = (np.asarray(g.vertices, np.float64) * S) @ T[:3, :3].T + T[:3, 3]
+        pieces.append(
+          Piece(
+            part=part,
+            link=link.name,
+            file=str(path.relative_to(folder.resolve())),
+            vertices=v,
+            faces=np.asarray(g.faces, np.int64),
+            uv=uv,
+            texture=tex,
+            color=color,
+            face_colors=fcol,
           )
-        path = _resolve_mesh_path(folder, name, geom.mesh.filename)
-        if path not in cache:
-          cache[path] = (_load_mesh_file(path, name), _parse_mtl_textures(path, folder, name))
-        T = np.asarray(vis.origin if vis.origin is not None else np.eye(4), np.float64)
-        scale = geom.mesh.scale
-        S = np.ones(3) if scale is None else np.broadcast_to(np.asarray(scale, np.float64), (3,))
-        geoms, textures = cache[path]
-        for g in geoms:
-          uv, tex, color, fcol = _material_of(g, textures)
-          v = (np.asarray(g.vertices, np.float64) * S) @ T[:3, :3].T + T[:3, 3]
-          pieces.append(
-            Piece(
-              part=part,
-              link=link.name,
-              file=str(path.relative_to(folder.resolve())),
-              vertices=v,
-              faces=np.asarray(g.faces, np.int64),
-              uv=uv,
-              texture=tex,
-              color=color,
-              face_colors=fcol,
-            )
-          )
-    if not pieces:
-      raise AssetError(f"object {name}: no visual meshes in {urdf_path.name}")
-  return ArticulatedObject(folder, name, urdf, joints, part_links, pieces, locked)
+        )
+  return pieces
 
 
 def _is_slider_plus(urdf, path, visual_links) -> bool:
