@@ -1,19 +1,21 @@
 """Evaluation protocol (paper Sec. 4.1 / App. C; formulas in reference/eval_protocol.md).
 
 Per held-out object (2 states x (4 input + 12 target views), `data.pipeline.load_eval_example`):
-  * reconstruct from the 8 input images (model or oracle);
-  * motion: predicted parts matched to GT parts by Hungarian assignment (`eval.matching`);
-    Ang (deg, sign-invariant) per GT movable part, Pos per GT revolute part; unmatched GT parts get
-    the fixed penalties (90 deg, 1.0); the part-count error is reported separately;
-  * appearance: PSNR / SSIM of renders of each observed state at its 12 target views, on white;
-    and `psnr_seen`, the PSNR over the target pixels whose surface some input view of that
-    state sees (`eval.visibility`; NaN-free mean over views with such pixels);
-  * geometry: squared Chamfer distances on 10k points per surface. Predicted surfaces per part
-    come from TSDF fusion of that part's rendered depth (the other parts removed) at the state's
-    16 cameras (4 input + 12 target); GT surfaces are the GT part meshes (area-weighted samples),
-    both in the example's canonical normalized frame. CD-s: static base; CD-m: mean over GT
-    movable parts (matched prediction, or the whole prediction if unmatched); CD-w: union of all
-    parts. Averaged over the 2 states.
+  * reconstruct from the 8 input images (model or oracle; `evaluate_split`'s reconstruct_fn);
+  * motion (`match_to_gt`, `motion_metrics`): predicted parts matched to GT parts by Hungarian
+    assignment (`eval.matching`); Ang (deg, sign-invariant) per GT movable part, Pos per GT
+    revolute part; unmatched GT parts get the fixed penalties (90 deg, 1.0); the part-count
+    error is reported separately;
+  * appearance (`appearance_metrics`): PSNR / SSIM of renders of each observed state at its 12
+    target views, on white; and `psnr_seen`, the PSNR over the target pixels whose surface some
+    input view of that state sees (`eval.visibility`; NaN-free mean over views with such pixels);
+  * geometry (`geometry_metrics`): squared Chamfer distances on 10k points per surface.
+    Predicted surfaces per part come from TSDF fusion of that part's rendered depth (the other
+    parts removed) at the state's 16 cameras (4 input + 12 target); GT surfaces are the GT part
+    meshes (area-weighted samples), both in the example's canonical normalized frame. CD-s:
+    static base; CD-m: mean over GT movable parts (matched prediction, or the whole prediction
+    if unmatched); CD-w: union of all parts. Averaged over the 2 states.
+`evaluate_reconstruction` calls the three metric functions in that order and joins their keys.
 Aggregates: means over objects, separately for the single-joint and multi-joint splits.
 """
 
@@ -39,6 +41,10 @@ __all__ = [
   "EvalConfig",
   "gt_joints",
   "evaluate_reconstruction",
+  "match_to_gt",
+  "motion_metrics",
+  "appearance_metrics",
+  "geometry_metrics",
   "evaluate_split",
   "aggregate",
   "METRICS",
@@ -118,23 +124,48 @@ def evaluate_reconstruction(
   eps2d: float = EPS2D,
   gt_meshes: Callable | None = None,
 ) -> dict:
-  """Metrics of one reconstruction against its eval example (see module docstring).
+  """Metrics of one reconstruction against its eval example (see module docstring): the
+  `motion_metrics`, then the `appearance_metrics`, then the `geometry_metrics` keys.
 
   gt_meshes: state -> list[trimesh] per GT link in the canonical frame (default:
     `data.example.gt_part_meshes` when the example names its object folder).
   """
-  rng = np.random.default_rng(cfg.seed)
+  gts, matching = match_to_gt(recon, example)
+  # The reconstruction at each observed state, shared by the renders and the surfaces.
+  posed = [articulate_to(recon, float(s)) for s in range(int(example["target_images"].shape[0]))]
+  if gt_meshes is None and cfg.geometry and "object_dir" in example:
+    from artsplat_jax.data.example import gt_part_meshes
+
+    def gt_meshes(s):
+      return gt_part_meshes(example, s)
+
+  res = motion_metrics(recon, gts, matching)
+  res.update(appearance_metrics(recon, example, posed, eps2d))
+  res.update(geometry_metrics(recon, example, posed, gts, matching, cfg, eps2d, gt_meshes))
+  return res
+
+
+def match_to_gt(recon: Reconstruction, example: dict):
+  """(GT joints `gt_joints(example)`, `matching.Matching` of the predicted parts to them)."""
   gts = gt_joints(example)
   preds = [
     JointSpec(p.joint_type, np.asarray(p.axis), np.asarray(p.pivot), np.asarray(p.values, float))
     for p in recon.parts
   ]
-  m = match_parts(preds, [j for _, j in gts])
+  return gts, match_parts(preds, [j for _, j in gts])
+
+
+def motion_metrics(recon: Reconstruction, gts: list, matching) -> dict:
+  """Part counts, Ang (deg) and Pos per matched GT part and their means, the parts' warnings.
+
+  gts, matching: from `match_to_gt`.
+  """
+  m = matching
   rev = [i for i, (_, j) in enumerate(gts) if j.joint_type == 1]
-  res = dict(
+  return dict(
     n_gt=len(gts),
-    n_pred=len(preds),
-    count_ok=len(gts) == len(preds),
+    n_pred=len(recon.parts),
+    count_ok=len(gts) == len(recon.parts),
     unmatched_gt=len(m.unmatched_gt),
     unmatched_pred=len(m.unmatched_pred),
     ang=float(np.mean(m.ang)) if gts else float("nan"),
@@ -145,17 +176,13 @@ def evaluate_reconstruction(
     pos_per_part=[float(m.pos[i]) if i in rev else None for i in range(len(gts))],
     warnings=[p.warning for p in recon.parts if p.warning],
   )
-  S = int(example["target_images"].shape[0])
+
+
+def appearance_metrics(recon: Reconstruction, example: dict, posed: list, eps2d: float) -> dict:
+  """PSNR / SSIM of renders at every state's target views (posed[s]: the Gaussians at state
+  s), `psnr_seen` over the target pixels an input view sees, and the per-view PSNRs."""
   ps, ss, pseen = [], [], []
-  cd = {"cd_s": [], "cd_m": [], "cd_w": []}
-  if gt_meshes is None and cfg.geometry and "object_dir" in example:
-    from artsplat_jax.data.example import gt_part_meshes
-
-    def gt_meshes(s):
-      return gt_part_meshes(example, s)
-
-  for s in range(S):
-    g = articulate_to(recon, float(s))
+  for s, g in enumerate(posed):
     text, tK = example["target_extrinsics"][s], example["target_intrinsics"][s]
     r = render_gaussians(g, text, tK, recon.height, recon.width, eps2d=eps2d)
     ps += psnr(r["color"], example["target_images"][s]).tolist()
@@ -170,8 +197,34 @@ def evaluate_reconstruction(
         example["intrinsics"][s],
       )
       pseen += psnr_masked(r["color"], example["target_images"][s], seen).tolist()
+  seen_ok = [x for x in pseen if np.isfinite(x)]
+  return dict(
+    psnr=float(np.mean(ps)),
+    ssim=float(np.mean(ss)),
+    psnr_seen=float(np.mean(seen_ok)) if seen_ok else float("nan"),
+    psnr_per_view=[float(x) for x in ps],
+  )
+
+
+def geometry_metrics(
+  recon: Reconstruction,
+  example: dict,
+  posed: list,
+  gts: list,
+  matching,
+  cfg: EvalConfig,
+  eps2d: float,
+  gt_meshes: Callable | None,
+) -> dict:
+  """CD-s, CD-m, CD-w averaged over the states (NaN when not computed: cfg.geometry off or no
+  GT meshes). Surfaces are sampled with cfg.seed's generator, state by state (prediction's
+  parts, then the GT's), so results do not depend on what else was evaluated."""
+  rng = np.random.default_rng(cfg.seed)
+  cd = {"cd_s": [], "cd_m": [], "cd_w": []}
+  for s, g in enumerate(posed):
     if not (cfg.geometry and gt_meshes is not None):
       continue
+    text, tK = example["target_extrinsics"][s], example["target_intrinsics"][s]
     cams = (
       np.concatenate([example["extrinsics"][s], text]),
       np.concatenate([example["intrinsics"][s], tK]),
@@ -183,7 +236,7 @@ def evaluate_reconstruction(
     cd["cd_s"].append(chamfer(pred_pts[0], gt_pts[0]))
     gt_whole = np.concatenate([p for p in gt_pts if len(p)])
     cd["cd_w"].append(chamfer(whole, gt_whole))
-    pred_of_gt = {j: i for i, j in m.pairs}
+    pred_of_gt = {j: i for i, j in matching.pairs}
     per = []
     for gi, (k, _) in enumerate(gts):
       if k >= len(gt_pts) or len(gt_pts[k]) == 0:
@@ -192,16 +245,7 @@ def evaluate_reconstruction(
       per.append(chamfer(src, gt_pts[k]))
     if per:
       cd["cd_m"].append(float(np.nanmean(per)))
-  seen_ok = [x for x in pseen if np.isfinite(x)]
-  res.update(
-    psnr=float(np.mean(ps)),
-    ssim=float(np.mean(ss)),
-    psnr_seen=float(np.mean(seen_ok)) if seen_ok else float("nan"),
-    psnr_per_view=[float(x) for x in ps],
-  )
-  for k, v in cd.items():
-    res[k] = float(np.nanmean(v)) if v else float("nan")
-  return res
+  return {k: float(np.nanmean(v)) if v else float("nan") for k, v in cd.items()}
 
 
 def aggregate(results: list) -> dict:
