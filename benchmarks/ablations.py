@@ -1,6 +1,6 @@
 """The paper's ablations (Table 4) as a cheap CPU probe at tiny scale.
 
-  JAX_PLATFORMS=cpu python benchmarks/ablations.py --out benchmarks/ablations
+  JAX_PLATFORMS=cpu python benchmarks/ablations.py --out docs/results/ablations
   # one variant, another seed, more steps:
   JAX_PLATFORMS=cpu python benchmarks/ablations.py --variants no_csa --seeds 1 --stage1 400
 
@@ -27,12 +27,10 @@ import argparse
 import importlib
 import json
 import statistics
-import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 VARIANTS = {
   "full": "tiny_stage1",
@@ -182,7 +180,7 @@ def main(argv=None):
   p.add_argument("--stage2", type=int, default=100)
   p.add_argument("--lr", type=float, default=1e-3)
   p.add_argument("--data-seed", type=int, default=0)
-  p.add_argument("--out", default="benchmarks/ablations")
+  p.add_argument("--out", default="docs/results/ablations")
   p.add_argument("--force", action="store_true")
   args = p.parse_args(argv)
   variants = [v.strip() for v in args.variants.split(",") if v.strip()]

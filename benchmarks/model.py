@@ -25,20 +25,17 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import sys
 import time
-from pathlib import Path
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # Measure the checkout this file is in (not whichever artsplat_jax is installed).
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-import optax  # noqa: E402
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
 
-from artsplat_jax.model import ModelConfig, abstract_init, apply, init, trainable_mask  # noqa: E402
+from artsplat_jax.model import ModelConfig, abstract_init, apply, init, trainable_mask
 
 GB = 1024**3
 

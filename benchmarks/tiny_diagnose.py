@@ -1,7 +1,7 @@
 """Where the shipped tiny model's novel-view error comes from (issue 8's "what limits it").
 
   JAX_PLATFORMS=cpu python benchmarks/tiny_diagnose.py --data /work/data_cache/proc112_aa \
-      --limit 10 --out benchmarks/tiny_eval/diagnose.json
+      --limit 10 --out docs/results/tiny_eval/diagnose.json
 
 Per held-out eval object (2 states × 4 input views, 12 target views per state), with the
 bundled model (or `--checkpoint`):
@@ -21,14 +21,12 @@ Comparing the columns says whether cameras, depth or appearance limit the render
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 
 def _rot_err_deg(Ra, Rb):
@@ -96,7 +94,7 @@ def main(argv=None):
   p.add_argument("--split", default="test")
   p.add_argument("--limit", type=int, default=10)
   p.add_argument("--checkpoint", default=None, help="default: the bundled tiny model")
-  p.add_argument("--out", default="benchmarks/tiny_eval/diagnose.json")
+  p.add_argument("--out", default="docs/results/tiny_eval/diagnose.json")
   args = p.parse_args(argv)
   from artsplat_jax.data import pipeline, store
   from artsplat_jax.infer import predict as P

@@ -17,12 +17,10 @@ and batch, and prints XLA's per-device memory analysis and FLOPs.
 import argparse
 import json
 import statistics
-import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 
 def tiny_config(stage, probe=None):

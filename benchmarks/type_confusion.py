@@ -8,16 +8,12 @@ predicted type logits; entries are fractions of all foreground pixels. A model t
 """
 
 import argparse
-import pathlib
-import sys
 
 import numpy as np
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))  # configs/
-
-from artsplat_jax.infer.predict import load_model, predict  # noqa: E402
-from artsplat_jax.train import data as data_lib  # noqa: E402
-from configs.tiny_stage1 import get_config  # noqa: E402
+from artsplat_jax.infer.predict import load_model, predict
+from artsplat_jax.train import data as data_lib
+from configs.tiny_stage1 import get_config
 
 
 def main():

@@ -156,7 +156,7 @@ def _check_twin(out):
   """The demo's URDF simulates 1 s at rest within its limits, gravity along the estimated
   down, and the saved reconstruction re-renders."""
   import mujoco
-  from _sim_helpers import simulate_at_rest
+  from helpers.sim import simulate_at_rest
 
   from artsplat_jax.infer import export, frame
   from artsplat_jax.infer.reconstruction_file import load_reconstruction

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from _infer_helpers import synthetic_preds
+from helpers.infer import synthetic_preds
 
 from artsplat_jax import io_json
 from artsplat_jax.infer import export

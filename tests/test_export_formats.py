@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 import pytest
-from _infer_helpers import synthetic_preds
+from helpers.infer import synthetic_preds
 from plyfile import PlyData
 
 from artsplat_jax.infer import export

@@ -4,7 +4,7 @@ motion (the articulation transform of the reconstruction)."""
 import numpy as np
 import pytest
 import trimesh
-from _infer_helpers import synthetic_preds
+from helpers.infer import synthetic_preds
 
 from artsplat_jax.infer import export
 from artsplat_jax.infer.articulate_recon import articulate_to

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from _infer_helpers import DISP, PRI_AXIS, REV_AXIS, REV_PIVOT, THETA, rot, synthetic_preds
+from helpers.infer import DISP, PRI_AXIS, REV_AXIS, REV_PIVOT, THETA, rot, synthetic_preds
 
 from artsplat_jax.infer.articulate_recon import articulate_to, part_targets
 from artsplat_jax.infer.reconstruction import PostConfig, postprocess

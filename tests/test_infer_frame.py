@@ -2,7 +2,7 @@
 Gaussians turn with the frame (renders unchanged), up from roll-free cameras, viewing cameras."""
 
 import numpy as np
-from _infer_helpers import synthetic_preds
+from helpers.infer import synthetic_preds
 
 from artsplat_jax import geometry
 from artsplat_jax.data import cameras

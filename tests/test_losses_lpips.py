@@ -126,7 +126,7 @@ def test_missing_or_bad_weights(tmp_path):
 
 
 def test_trainer_refuses_without_weights(tmp_path):
-  from train_helpers import smoke_config
+  from helpers.train import smoke_config
 
   from artsplat_jax.train import loop
 

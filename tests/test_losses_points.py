@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import ml_collections
 import numpy as np
 import pytest
-from test_losses_terms import loss_cfg, make_example, perfect_preds
+from helpers.losses import loss_cfg, make_example, perfect_preds
 
 from artsplat_jax import geometry as geo
 from artsplat_jax.losses import compute_losses, points_loss

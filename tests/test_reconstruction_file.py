@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from _infer_helpers import synthetic_preds
+from helpers.infer import synthetic_preds
 
 from artsplat_jax import cli
 from artsplat_jax.infer import export, rerender

@@ -5,7 +5,7 @@ import importlib
 import importlib.util
 
 import pytest
-from train_helpers import ROOT
+from helpers.train import ROOT
 
 from artsplat_jax.train import loop
 

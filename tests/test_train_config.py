@@ -6,7 +6,7 @@ import subprocess
 import sys
 
 import pytest
-from train_helpers import ROOT, smoke_config
+from helpers.train import ROOT, smoke_config
 
 from artsplat_jax.train import loop
 

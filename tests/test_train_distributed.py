@@ -38,7 +38,7 @@ def free_port():
 
 SHARDED_VS_SINGLE = textwrap.dedent("""
   import json, jax, numpy as np
-  from train_helpers import smoke_config, run_steps
+  from helpers.train import smoke_config, run_steps
   from artsplat_jax.train import sharding as sh
   c = smoke_config()
   c.data.batch_size = 8

@@ -12,7 +12,7 @@ learn at all is what a test can decide in minutes, and memorising a few examples
 import jax
 import numpy as np
 import pytest
-from train_helpers import smoke_config
+from helpers.train import smoke_config
 
 from artsplat_jax.train import data as data_lib
 from artsplat_jax.train import loop

@@ -1,9 +1,6 @@
 """Optimizer: frozen groups get exactly zero updates and no state, LoRA trains at 0.1× lr, the
 clip ignores frozen gradients, the schedule follows warm-up + cosine; FSDP sharding rule."""
 
-import pathlib
-import sys  # noqa: E401  (configs/ lives at the repo root, next to train.py)
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -12,9 +9,7 @@ import pytest
 
 from artsplat_jax.train import sharding as sh
 from artsplat_jax.train.optimizer import FROZEN, lr_schedule, make_optimizer, optimizer_labels
-
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
-from configs.common import base_config  # noqa: E402
+from configs.common import base_config
 
 GROUPS = dict(
   backbone=dict(w="aggregator", b="aggregator"), lora=dict(a="lora", b="lora"), head=dict(w="joint")

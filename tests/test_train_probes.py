@@ -8,7 +8,7 @@ import json
 import jax
 import numpy as np
 import pytest
-from train_helpers import ROOT, run_steps, smoke_config
+from helpers.train import ROOT, run_steps, smoke_config
 
 from artsplat_jax import model as model_lib
 from artsplat_jax.train import loop

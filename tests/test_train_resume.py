@@ -13,7 +13,7 @@ from pathlib import Path
 
 import jax.numpy as jnp
 import pytest
-from train_helpers import smoke_config
+from helpers.train import smoke_config
 
 ROOT = Path(__file__).resolve().parents[1]
 

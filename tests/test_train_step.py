@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from train_helpers import run_steps, smoke_config
+from helpers.train import run_steps, smoke_config
 
 from artsplat_jax import model as model_lib
 from artsplat_jax.train import sharding as sh

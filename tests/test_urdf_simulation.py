@@ -4,8 +4,8 @@ up agrees with the ground truth's; metric scale; collision pieces are disjoint."
 
 import numpy as np
 import pytest
-from _infer_helpers import synthetic_preds
-from _sim_helpers import simulate_at_rest
+from helpers.infer import synthetic_preds
+from helpers.sim import simulate_at_rest
 
 from artsplat_jax.data import build
 from artsplat_jax.data.pipeline import load_eval_example

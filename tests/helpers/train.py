@@ -1,13 +1,10 @@
 """Shared by tests/test_train_*.py: the smoke config and a direct (non-CLI) step runner."""
 
 import pathlib
-import sys
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-  sys.path.insert(0, str(ROOT))  # configs/ lives at the repo root, next to train.py
+from configs import smoke  # configs/ is installed with the project (pyproject packages)
 
-from configs import smoke  # noqa: E402
+ROOT = pathlib.Path(__file__).resolve().parents[2]  # the repository root
 
 
 def smoke_config(**overrides):
