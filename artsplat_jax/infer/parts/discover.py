@@ -48,25 +48,9 @@ def discover_parts(
     PartSegmentation with parts ordered by joint type then support (largest first). If nothing
     moves, `parts` is empty and `message` says so.
   """
-  joint_map = np.asarray(joint_map, np.float64)
-  state = np.asarray(state, np.int64)
-  if joint_map.ndim != 2 or joint_map.shape[1] != 11:
-    raise ValueError(f"discover_parts: joint_map must be [M, 11], got {joint_map.shape}")
+  joint_map, state, w, positions = _check_inputs(joint_map, state, num_states, weights, positions)
   m = joint_map.shape[0]
-  if state.shape != (m,):
-    raise ValueError(f"discover_parts: state must be [M={m}], got {state.shape}")
-  if m and (state.min() < 0 or state.max() >= num_states):
-    raise ValueError(f"discover_parts: state ids must lie in [0, {num_states})")
-  w = np.ones(m) if weights is None else np.asarray(weights, np.float64)
-  if w.shape != (m,) or (w < 0).any():
-    raise ValueError(f"discover_parts: weights must be [M={m}] and >= 0")
-  if positions is not None:
-    positions = np.asarray(positions, np.float64)
-    if positions.shape != (m, 3):
-      raise ValueError(f"discover_parts: positions must be [M={m}, 3], got {positions.shape}")
-  w = np.where(w > 0, w, 1e-6)  # a zero-opacity part still gets defined means
-
-  rng = np.random.default_rng(config.seed)
+  rng = np.random.default_rng(config.seed)  # one stream: clustering, then splitting, per type
   jtype = joint_map[:, 0:3].argmax(-1)
   labels = np.zeros(m, np.int32)
   parts: list[Part] = []
@@ -75,30 +59,10 @@ def discover_parts(
     idx = np.flatnonzero(jtype == t)
     if idx.size < min_size:
       continue
-    feats = joint_features(joint_map[idx], t)
-    cents, probs = cluster(feats, config, rng)
-    labels_t = assign(feats, cents, config.assign_radius)
-    # Fit each cluster, then merge clusters that describe the same joint.
-    fitted = []
-    for k in range(cents.shape[0]):
-      mem = idx[labels_t == k]
-      if mem.size == 0:
-        continue
-      fit = fit_joint(joint_map[mem], w[mem], state[mem], t, num_states)
-      ax, pv = fit.axis, fit.pivot
-      for g in fitted:
-        if same_joint(g["joint"], (ax, pv), t, config):
-          g["members"].append(mem)
-          g["probs"].append((probs[k], mem.size))
-          break
-      else:
-        fitted.append({"joint": (ax, pv), "members": [mem], "probs": [(probs[k], mem.size)]})
     groups = []
-    for g in fitted:
-      mem = np.concatenate(g["members"])
+    for mem, prob in _joint_clusters(idx, t, joint_map, w, state, num_states, config, rng):
       if mem.size < min_size:
         continue
-      prob = sum(p * n for p, n in g["probs"]) / sum(n for _, n in g["probs"])
       pieces = (
         [mem]
         if positions is None
@@ -118,3 +82,53 @@ def discover_parts(
       "no moving part found: the reconstruction is static (every Gaussian belongs to the base)"
     )
   return PartSegmentation(labels=labels, parts=parts, message=message)
+
+
+def _check_inputs(joint_map, state, num_states, weights, positions):
+  """Validated float64 / int64 inputs -> (joint_map [M, 11], state [M], w [M] > 0, positions
+  [M, 3] | None); zero weights become 1e-6, so a zero-opacity part still gets defined means."""
+  joint_map = np.asarray(joint_map, np.float64)
+  state = np.asarray(state, np.int64)
+  if joint_map.ndim != 2 or joint_map.shape[1] != 11:
+    raise ValueError(f"discover_parts: joint_map must be [M, 11], got {joint_map.shape}")
+  m = joint_map.shape[0]
+  if state.shape != (m,):
+    raise ValueError(f"discover_parts: state must be [M={m}], got {state.shape}")
+  if m and (state.min() < 0 or state.max() >= num_states):
+    raise ValueError(f"discover_parts: state ids must lie in [0, {num_states})")
+  w = np.ones(m) if weights is None else np.asarray(weights, np.float64)
+  if w.shape != (m,) or (w < 0).any():
+    raise ValueError(f"discover_parts: weights must be [M={m}] and >= 0")
+  if positions is not None:
+    positions = np.asarray(positions, np.float64)
+    if positions.shape != (m, 3):
+      raise ValueError(f"discover_parts: positions must be [M={m}, 3], got {positions.shape}")
+  return joint_map, state, np.where(w > 0, w, 1e-6), positions
+
+
+def _joint_clusters(idx, t, joint_map, w, state, num_states, config, rng) -> list:
+  """The Gaussians idx of joint type t clustered (`clustering`), each cluster's joint fitted,
+  and clusters that describe the same joint (`fitting.same_joint`) merged -> [(member indices,
+  support-weighted mean membership probability)], in cluster order."""
+  feats = joint_features(joint_map[idx], t)
+  cents, probs = cluster(feats, config, rng)
+  labels_t = assign(feats, cents, config.assign_radius)
+  fitted = []
+  for k in range(cents.shape[0]):
+    mem = idx[labels_t == k]
+    if mem.size == 0:
+      continue
+    fit = fit_joint(joint_map[mem], w[mem], state[mem], t, num_states)
+    ax, pv = fit.axis, fit.pivot
+    for g in fitted:
+      if same_joint(g["joint"], (ax, pv), t, config):
+        g["members"].append(mem)
+        g["probs"].append((probs[k], mem.size))
+        break
+    else:
+      fitted.append({"joint": (ax, pv), "members": [mem], "probs": [(probs[k], mem.size)]})
+  out = []
+  for g in fitted:
+    prob = sum(p * n for p, n in g["probs"]) / sum(n for _, n in g["probs"])
+    out.append((np.concatenate(g["members"]), prob))
+  return out
