@@ -21,10 +21,10 @@ import numpy as np
 from artsplat_jax import geometry
 from artsplat_jax.infer.reconstruction import Reconstruction
 
-__all__ = ["part_targets", "articulate_to", "delta_table"]
+__all__ = ["part_targets", "articulate_to", "delta_table", "filled_values"]
 
 
-def _filled_values(recon: Reconstruction) -> np.ndarray:
+def filled_values(recon: Reconstruction) -> np.ndarray:
   """[P, S] per-state part values with unobserved (NaN) states filled by the nearest observed
   one (no motion is assumed where nothing was seen)."""
   s = recon.num_states
@@ -40,7 +40,7 @@ def _filled_values(recon: Reconstruction) -> np.ndarray:
 
 def part_targets(recon: Reconstruction, target) -> np.ndarray:
   """Absolute target value [P] per part (theta rad / d normalized units) for a target spec."""
-  vals = _filled_values(recon)
+  vals = filled_values(recon)
   n_parts, s = vals.shape
   if isinstance(target, Mapping):
     out = vals[:, 0].copy() if n_parts else np.zeros(0)
@@ -75,7 +75,7 @@ def part_targets(recon: Reconstruction, target) -> np.ndarray:
 def delta_table(recon: Reconstruction, target) -> np.ndarray:
   """[P+1, S] motion Delta for a Gaussian of part p (row 0 = base, zeros) born in state s."""
   tgt = part_targets(recon, target)
-  vals = _filled_values(recon)
+  vals = filled_values(recon)
   table = np.zeros((len(recon.parts) + 1, recon.num_states))
   table[1:] = tgt[:, None] - vals
   return table

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from artsplat_jax.infer.articulate_recon import _filled_values
+from artsplat_jax.infer.articulate_recon import filled_values
 from artsplat_jax.infer.reconstruction import Reconstruction
 
 __all__ = ["unobserved_motion", "motion_note", "joint_limits"]
@@ -17,7 +17,7 @@ def unobserved_motion(recon: Reconstruction, tol: float = 1e-6) -> list:
   """Indices of the parts whose value is the same at every input state as far as observed
   (a part seen in one state only, or not moving): the input states show no motion for them,
   so their per-state PLYs coincide and a sweep between the states would not move them."""
-  vals = _filled_values(recon)
+  vals = filled_values(recon)
   return [p.index for p, v in zip(recon.parts, vals) if float(np.ptp(v)) <= tol]
 
 
