@@ -64,7 +64,9 @@ def base_config():
   # --- losses (paper Sec. 3.4 / 4.1; VGGT's pose/depth settings)
   c.loss = ml_collections.ConfigDict()
   c.loss.weights = ml_collections.ConfigDict(
-    dict(pose=3.0, depth=3.0, joint=5.0, consist=0.5, smooth=0.1, points=0.0, rgb=0.0)
+    dict(
+      pose=3.0, pose_object=0.0, depth=3.0, joint=5.0, consist=0.5, smooth=0.1, points=0.0, rgb=0.0
+    )
   )
   c.loss.pose = ml_collections.ConfigDict(
     dict(weight_T=1.0, weight_R=1.0, weight_FL=0.5, stage_decay=0.6, min_valid_pixels=100)

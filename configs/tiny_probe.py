@@ -20,6 +20,10 @@ No argument (or "baseline") is tiny stage 1 itself with the probe's logging. Mod
   patch8      8-pixel patches: 14 × 14 tokens per 112² frame instead of 8 × 8
   half        56² frames (the 112² store downsampled by 2, `data.downsample`): ~4× cheaper
   patch7      7-pixel patches (with `half`: 8 × 8 tokens per 56² frame, as 112² with 14)
+  objframe    the camera head predicts every frame's camera in the object's frame, the relative
+              cameras are composed from them (`model.camera_object_frame`), and those per-frame
+              cameras get the camera loss against the GT object-frame cameras (weight 3, as
+              pose): each frame's pose becomes recognition of its own image
 Every probe validates every 100 steps on the same 10 validation examples (camera rotation
 error next to the identity guess, axis error, type accuracy, depth AbsRel). The paper-scale
 configs are untouched by all of this.
@@ -66,6 +70,11 @@ def _dino(c):
   )
 
 
+def _objframe(c):
+  c.model.overrides["camera_object_frame"] = True
+  c.loss.weights.pose_object = 3.0
+
+
 def _half(c):
   c.data.downsample = 2
   c.data.height = c.data.width = 56
@@ -92,6 +101,7 @@ MODIFICATIONS = dict(
   deep=_deep,
   dino=_dino,
   patch8=_patch8,
+  objframe=_objframe,
   half=_half,
   patch7=_patch7,
 )
@@ -104,6 +114,7 @@ _ORDER = (
   "patch8",
   "patch7",
   "points",
+  "objframe",
   "pose_first",
   "batch2",
   "lr1e3",

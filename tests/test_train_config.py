@@ -25,6 +25,7 @@ def test_config_builds_model_config(name):
   assert c.optim.total_steps == c.total_steps
   assert set(c.loss.weights.keys()) == {
     "pose",
+    "pose_object",
     "depth",
     "joint",
     "consist",
@@ -53,7 +54,8 @@ def test_paper_hyperparameters_in_full_configs():
   assert (w.pose, w.depth, w.joint, w.consist, w.smooth, w.rgb) == (3, 3, 5, 0.5, 0.1, 0)
   # the from-scratch auxiliaries and curricula (issue 13) stay off at paper scale
   for c in (c1, c2):
-    assert c.loss.weights.points == 0.0
+    assert c.loss.weights.points == 0.0 and c.loss.weights.pose_object == 0.0
+    assert not loop.model_config(c).camera_object_frame
     assert c.data.view_curriculum is None and c.data.max_joints is None
     assert not loop.model_config(c).use_point_head
   assert c2.loss.weights.rgb == 1.0 and c2.loss.rgb.lpips_weight == 0.1

@@ -35,6 +35,12 @@ def test_modifications_change_only_their_part():
   assert (
     b2.data.batch_size * b2.train.eval_batches == base.data.batch_size * base.train.eval_batches
   )
+  o = tiny_probe.get_config("objframe")
+  assert loop.model_config(o).camera_object_frame and o.loss.weights.pose_object == 3.0
+  assert (
+    o.loss.weights.pose == base.loss.weights.pose
+    and not loop.model_config(base).camera_object_frame
+  )
   with pytest.raises(ValueError, match="unknown modifications"):
     tiny_probe.get_config("points+pointz")
 

@@ -93,6 +93,10 @@ def assemble_example(
   ext_c = np.asarray(ext_c, np.float32).reshape(S, V, 3, 4)
   pts_c = np.asarray(pts_c, np.float32).reshape(S, V, H, W, 3)
   e0 = extri[0, 0]
+  # The same cameras in the renderer's object frame, lengths / r̄ (the object-frame camera
+  # auxiliary, `losses.pose_object_loss`): relative to frame 0 they are `extrinsics`.
+  ext_o = extri.copy()
+  ext_o[..., :3, 3] /= rbar
   jt, ja, jp, pv = jm.joint_table(joint_types, axes, pivots, max_parts)
   ja, jp = jm.canonicalize_joints(jt, ja, jp, e0, rbar)
   jv = jm.joint_value_table(np.asarray(values, np.float64).reshape(S, -1), jt, rbar, max_parts)
@@ -107,6 +111,7 @@ def assemble_example(
     part=part,
     points=pts_c,
     extrinsics=ext_c,
+    object_extrinsics=ext_o,
     intrinsics=K,
     joint_map=jmap,
     joint_type=jt,

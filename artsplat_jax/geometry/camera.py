@@ -16,6 +16,9 @@ import jax.numpy as jnp
 
 from artsplat_jax.geometry._safe import safe_norm
 from artsplat_jax.geometry.quaternion import (
+  quat_conjugate,
+  quat_multiply,
+  quat_normalize,
   quat_to_rotmat,
   rotmat_to_quat,
   wxyz_to_xyzw,
@@ -94,6 +97,29 @@ def pose_encoding_to_extri_intri(enc, height, width):
     -2,
   )
   return extri, K
+
+
+def pose_encoding_relative_to_first(enc):
+  """Pose encodings of N frames in any common frame -> the same cameras relative to frame 0.
+
+  With w2c E_i = [R_i | t_i] in a shared (e.g. object-centred) frame, the relative camera is
+  E_i E_0⁻¹ = [R_i R_0ᵀ | t_i − R_i R_0ᵀ t_0], in quaternions q_i ⊗ q_0⁻¹ — so frame 0 becomes
+  exactly the identity and a rotation or translation applied to every frame's shared frame
+  cancels. The quaternions are normalized first (the head's need not be unit; a zero one counts
+  as the identity) and the result is standardized to w >= 0 as the GT encoding is; FoVs are
+  each frame's own.
+
+  Args:
+    enc: [..., N, 9] VGGT layout (t [0:3], quaternion xyzw [3:7], fov_h, fov_w [7:9]).
+  Returns:
+    [..., N, 9] in the same layout, frame 0 = (0, 0, 0, 0, 0, 0, 1, fov_h0, fov_w0).
+  """
+  t = enc[..., 0:3]
+  q = quat_normalize(xyzw_to_wxyz(enc[..., 3:7]))
+  q_rel = quat_multiply(q, quat_conjugate(q[..., :1, :]))
+  q_rel = jnp.where(q_rel[..., :1] < 0, -q_rel, q_rel)
+  t_rel = t - jnp.einsum("...ij,...j->...i", quat_to_rotmat(q_rel), t[..., :1, :])
+  return jnp.concatenate([t_rel, wxyz_to_xyzw(q_rel), enc[..., 7:9]], axis=-1)
 
 
 def pixel_grid(height, width, dtype=jnp.float32):

@@ -12,16 +12,18 @@ from artsplat_jax.losses.consistency import consistency_loss, part_means
 from artsplat_jax.losses.depth import depth_loss, gradient_loss
 from artsplat_jax.losses.joint import joint_loss
 from artsplat_jax.losses.points import points_loss
-from artsplat_jax.losses.pose import pose_loss
+from artsplat_jax.losses.pose import pose_loss, pose_object_loss
 from artsplat_jax.losses.render import render_loss, render_states, rgb_loss
 from artsplat_jax.losses.smooth import smooth_loss
 
 # term -> (loss function, name of its sub-config in `loss`, or None). Every function is
 # f(preds, batch, sub_cfg) -> dict holding at least the term's own key; `rgb` also takes the
-# LPIPS weights. `points` is an auxiliary outside the paper (VGGT's point-map loss, off by
-# default).
+# LPIPS weights. `points` (VGGT's point-map loss) and `pose_object` (the camera loss on the
+# head's object-frame cameras, with `model.camera_object_frame`) are auxiliaries outside the
+# paper, off by default.
 _TERMS = {
   "pose": (pose_loss, "pose"),
+  "pose_object": (pose_object_loss, "pose"),
   "depth": (depth_loss, "depth"),
   "joint": (joint_loss, "joint"),
   "consist": (consistency_loss, None),
@@ -37,7 +39,8 @@ def compute_losses(preds, batch, cfg, lpips_params=None):
   Args:
     preds: Predictions of one example (leading [S, V]).
     batch: one training example (see docs/INTERFACES.md).
-    cfg: the config's `loss` ConfigDict: `weights.{pose,depth,joint,consist,smooth,points,rgb}`
+    cfg: the config's `loss` ConfigDict: `weights.{pose,pose_object,depth,joint,consist,smooth,
+      points,rgb}`
       (a missing weight is 0) and the per-term sub-configs `pose`, `depth`, `joint`, `smooth`,
       `points`, `rgb`.
     lpips_params: LPIPS weights, needed when weights.rgb > 0 and rgb.lpips_weight > 0.
@@ -73,6 +76,7 @@ __all__ = [
   "part_means",
   "points_loss",
   "pose_loss",
+  "pose_object_loss",
   "render_loss",
   "render_states",
   "rgb_loss",

@@ -20,6 +20,37 @@ from artsplat_jax.geometry import extri_intri_to_pose_encoding
 from artsplat_jax.losses._masked import field
 
 
+def _pose_terms(enc, gt, valid, cfg, prefix):
+  """VGGT's stage-weighted L1 terms of encodings enc [T, S, V, 9] against gt [S, V, 9]."""
+  if gt.shape != enc.shape[1:]:
+    raise ValueError(f"{prefix}_loss: GT encoding {gt.shape} vs predicted {enc.shape[1:]}")
+  n_stages = enc.shape[0]
+  decay = jnp.asarray(cfg.stage_decay, enc.dtype) ** jnp.arange(n_stages - 1, -1, -1)
+  diff = jnp.abs(enc.astype(jnp.float32) - gt[None])
+  l_t = jnp.mean(jnp.minimum(diff[..., 0:3], 100.0), axis=(1, 2, 3))
+  l_r = jnp.mean(diff[..., 3:7], axis=(1, 2, 3))
+  l_fl = jnp.mean(diff[..., 7:9], axis=(1, 2, 3))
+
+  def stages(x):
+    return jnp.where(valid, jnp.sum(decay * x) / n_stages, 0.0)
+
+  out = {f"{prefix}_T": stages(l_t), f"{prefix}_R": stages(l_r), f"{prefix}_FL": stages(l_fl)}
+  out[prefix] = (
+    cfg.weight_T * out[f"{prefix}_T"]
+    + cfg.weight_R * out[f"{prefix}_R"]
+    + cfg.weight_FL * out[f"{prefix}_FL"]
+  )
+  return out
+
+
+def _encodings(preds, field_name, prefix):
+  enc = field(preds, field_name)
+  if enc is None or enc.ndim != 4 or enc.shape[-1] != 9:
+    shape = None if enc is None else enc.shape
+    raise ValueError(f"{prefix}_loss: {field_name} must be [T,S,V,9], got {shape}")
+  return enc
+
+
 def pose_loss(preds, batch, cfg):
   """Camera loss of one example.
 
@@ -32,27 +63,37 @@ def pose_loss(preds, batch, cfg):
   Returns:
     dict: pose_T, pose_R, pose_FL (stage-weighted, unweighted by w_*), pose (their weighted sum).
   """
-  enc = field(preds, "pose_enc_list")
-  images = batch["images"]
-  if enc.ndim != 4 or enc.shape[-1] != 9:
-    raise ValueError(f"pose_loss: pose_enc_list must be [T,S,V,9], got {enc.shape}")
-  h, w = images.shape[-3], images.shape[-2]
+  enc = _encodings(preds, "pose_enc_list", "pose")
+  h, w = batch["images"].shape[-3], batch["images"].shape[-2]
   gt = extri_intri_to_pose_encoding(batch["extrinsics"], batch["intrinsics"], h, w)
-  if gt.shape != enc.shape[1:]:
-    raise ValueError(f"pose_loss: GT encoding {gt.shape} vs predicted {enc.shape[1:]}")
-  n_stages = enc.shape[0]
-  decay = jnp.asarray(cfg.stage_decay, enc.dtype) ** jnp.arange(n_stages - 1, -1, -1)
-  diff = jnp.abs(enc.astype(jnp.float32) - gt[None])
-  l_t = jnp.mean(jnp.minimum(diff[..., 0:3], 100.0), axis=(1, 2, 3))
-  l_r = jnp.mean(diff[..., 3:7], axis=(1, 2, 3))
-  l_fl = jnp.mean(diff[..., 7:9], axis=(1, 2, 3))
   valid = jnp.sum(batch["mask"][0, 0]) > cfg.min_valid_pixels
+  return _pose_terms(enc, gt, valid, cfg, "pose")
 
-  def stages(x):
-    return jnp.where(valid, jnp.sum(decay * x) / n_stages, 0.0)
 
-  out = dict(pose_T=stages(l_t), pose_R=stages(l_r), pose_FL=stages(l_fl))
-  out["pose"] = (
-    cfg.weight_T * out["pose_T"] + cfg.weight_R * out["pose_R"] + cfg.weight_FL * out["pose_FL"]
-  )
-  return out
+def pose_object_loss(preds, batch, cfg):
+  """The same camera loss on the head's object-frame cameras (an auxiliary outside the paper).
+
+  With `model.camera_object_frame` the camera head predicts every frame's camera in one shared
+  object-centred frame and the relative cameras are composed from them; this term supervises
+  those per-frame cameras directly against the GT cameras in the object's own frame (the
+  renderer's normalized object frame, lengths / r̄: `object_extrinsics`), which makes each
+  frame's pose a recognition task of its own image instead of only a relation to frame 0.
+  Needs objects in a consistent canonical orientation (procedural and PartNet-Mobility objects
+  are); the composed relative cameras do not depend on that frame.
+
+  Args:
+    preds: with `pose_enc_object_list` [T, S, V, 9].
+    batch: `object_extrinsics` [S, V, 3, 4] (object-frame w2c, translation / r̄), `intrinsics`,
+      `images`, `mask` as `pose_loss`.
+    cfg: the `pose` sub-config (same weights, decay and first-frame gate).
+
+  Returns:
+    dict: pose_object_T, pose_object_R, pose_object_FL, pose_object.
+  """
+  enc = _encodings(preds, "pose_enc_object_list", "pose_object")
+  if "object_extrinsics" not in batch:
+    raise ValueError("pose_object_loss: the batch has no object_extrinsics (data.example)")
+  h, w = batch["images"].shape[-3], batch["images"].shape[-2]
+  gt = extri_intri_to_pose_encoding(batch["object_extrinsics"], batch["intrinsics"], h, w)
+  valid = jnp.sum(batch["mask"][0, 0]) > cfg.min_valid_pixels
+  return _pose_terms(enc, gt, valid, cfg, "pose_object")

@@ -17,7 +17,11 @@ import jax.numpy as jnp
 import numpy as np
 from flax import nnx, struct
 
-from artsplat_jax.geometry import pose_encoding_to_extri_intri, unproject_depth
+from artsplat_jax.geometry import (
+  pose_encoding_relative_to_first,
+  pose_encoding_to_extri_intri,
+  unproject_depth,
+)
 from artsplat_jax.model.aggregator import Aggregator
 from artsplat_jax.model.config import ModelConfig
 from artsplat_jax.model.csa import CrossStateAttention
@@ -49,8 +53,9 @@ class Predictions:
   depth, depth_conf [S,V,H,W]; points [S,V,H,W,3] = unproject(depth, predicted cameras);
   gaussians_raw [S,V,H,W,83]; merge_conf [S,V,H,W] (raw logit); gaussians (activated);
   joint_map [S,V,H,W,11]. Optional (None unless enabled): world_points / world_points_conf
-  from VGGT's point head; aggregator layer outputs `tokens` [L,S,V,P,2C] with
-  `return_tokens=True`.
+  from VGGT's point head; pose_enc_object_list [T,S,V,9], the head's cameras in its shared
+  object-centred frame (`camera_object_frame`; pose_enc_list is then composed from it);
+  aggregator layer outputs `tokens` [L,S,V,P,2C] with `return_tokens=True`.
   """
 
   pose_enc: jnp.ndarray
@@ -66,6 +71,7 @@ class Predictions:
   joint_map: Optional[jnp.ndarray]
   world_points: Optional[jnp.ndarray] = None
   world_points_conf: Optional[jnp.ndarray] = None
+  pose_enc_object_list: Optional[jnp.ndarray] = None
   tokens: Optional[jnp.ndarray] = None
 
 
@@ -140,6 +146,10 @@ class ArtSplat(nnx.Module):
     ps = cfg.num_special_tokens
 
     enc_list = self.camera_head(tokens[-1][:, 0], cfg.camera_iterations)  # [T, N, 9]
+    enc_object = None
+    if cfg.camera_object_frame:
+      enc_object = enc_list
+      enc_list = pose_encoding_relative_to_first(enc_list)
     extri, intri = pose_encoding_to_extri_intri(enc_list[-1], H, W)
     # Heads see only the layers they read ({index: [N, P, 2C]}), mapped over frame chunks.
     tok = {i: tokens[i] for i in cfg.intermediate_layer_idx}
@@ -204,6 +214,9 @@ class ArtSplat(nnx.Module):
       joint_map=joint,
       world_points=sv(wp),
       world_points_conf=sv(wpc),
+      pose_enc_object_list=(
+        None if enc_object is None else enc_object.reshape((enc_object.shape[0], S, V, 9))
+      ),
       tokens=(
         jnp.stack(tokens).reshape((len(tokens), S, V) + tokens[0].shape[1:])
         if return_tokens

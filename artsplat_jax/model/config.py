@@ -65,6 +65,12 @@ class ModelConfig:
   camera_trunk_depth: int = 4
   camera_num_heads: int = 16
   camera_iterations: int = 4
+  # False (VGGT, the paper): the head predicts each camera relative to frame 0 directly.
+  # True (an option of the from-scratch tiny configs, issue 13): it predicts every frame's camera
+  # in one shared object-centred frame and the relative cameras are composed from those
+  # (`geometry.pose_encoding_relative_to_first`), so a frame's pose is a per-image recognition
+  # task and frame 0 is exactly the identity. Same parameters either way.
+  camera_object_frame: bool = False
   # --- DPT heads (depth, point, Gaussian, joint share the layout)
   dpt_features: int = 256
   dpt_out_channels: Tuple[int, int, int, int] = (256, 512, 1024, 1024)
