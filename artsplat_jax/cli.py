@@ -109,13 +109,14 @@ def _post_config(args):
 
 
 def _print_parts(recon) -> None:
+  from artsplat_jax.geometry.joints import JointType
   from artsplat_jax.infer.export import motion_note
 
   if recon.message:
     _say(recon.message)
   for p in recon.parts:
     vals = ", ".join("unseen" if not np.isfinite(v) else f"{v:.4g}" for v in p.values)
-    unit = "rad" if p.joint_type == 1 else "norm. units"
+    unit = "rad" if p.joint_type == JointType.REVOLUTE else "norm. units"
     _say(
       f"  part {p.index}: {p.type_name:9s} axis {np.round(p.axis, 3).tolist()} "
       f"values [{vals}] {unit}, confidence {p.confidence:.2f}, {p.support} Gaussians"

@@ -8,7 +8,8 @@ import pytest
 import trimesh
 import yourdfpy
 
-from artsplat_jax.data.assets import PRISMATIC, REVOLUTE, AssetError, load_object
+from artsplat_jax.data.assets import AssetError, load_object
+from artsplat_jax.geometry import JointType
 
 FIX = Path(__file__).parent / "fixtures" / "partnet_mobility" / "3763"
 
@@ -28,7 +29,7 @@ def test_3763_loads_and_only_lid_moves_by_urdf_motion():
   obj = load_object(FIX)
   assert len(obj.joints) == 1 and obj.num_parts == 2
   j = obj.joints[0]
-  assert j.type == PRISMATIC and j.child_link == "link_0_helper"
+  assert j.type == JointType.PRISMATIC and j.child_link == "link_0_helper"
   np.testing.assert_allclose(j.axis, [0, 0, 1], atol=1e-9)  # mesh +y = base +z
   assert (j.lower, j.upper) == pytest.approx((-0.108, -0.008))
   assert obj.locked == {"joint_0": 0.0}
@@ -50,7 +51,9 @@ def test_3763_loads_and_only_lid_moves_by_urdf_motion():
 def test_3763_slider_plus_modes():
   rev = load_object(FIX, slider_plus="revolute", continuous_range=(-1.0, 2.0))
   j = rev.joints[0]
-  assert j.type == REVOLUTE and (j.lower, j.upper) == (-1.0, 2.0) and j.child_link == "link_0"
+  assert (
+    j.type == JointType.REVOLUTE and (j.lower, j.upper) == (-1.0, 2.0) and j.child_link == "link_0"
+  )
   assert rev.locked == {"joint_2": pytest.approx(-0.108)}
   a, b = rev.meshes_at([0.0]), rev.meshes_at([1.0])
   np.testing.assert_array_equal(a[0].vertices, b[0].vertices)

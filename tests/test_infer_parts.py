@@ -3,6 +3,15 @@
 import numpy as np
 import pytest
 
+from artsplat_jax.geometry.joints import (
+  JM_AXIS,
+  JM_CHANNELS,
+  JM_D,
+  JM_PIVOT,
+  JM_THETA,
+  JM_TYPE,
+  JointType,
+)
 from artsplat_jax.infer.parts import PartConfig, discover_parts
 
 
@@ -15,16 +24,16 @@ def _joint_rows(n, jtype, axis, pivot, values, rng, axis_noise=0.01, pivot_noise
   """n Gaussians per state with noisy per-pixel predictions of one joint."""
   rows, states = [], []
   for s, v in enumerate(values):
-    jm = np.zeros((n, 11))
-    jm[:, jtype] = 5.0  # type logit
+    jm = np.zeros((n, JM_CHANNELS))
+    jm[:, JM_TYPE.start + jtype] = 5.0  # type logit
     a = axis + axis_noise * rng.normal(size=(n, 3))
     a /= np.linalg.norm(a, axis=1, keepdims=True)
-    jm[:, 3:6] = a
-    if jtype == 1:
-      jm[:, 6:9] = pivot + pivot_noise * rng.normal(size=(n, 3))
-      jm[:, 9] = v + 0.01 * rng.normal(size=n)
-    elif jtype == 2:
-      jm[:, 10] = v + 0.005 * rng.normal(size=n)
+    jm[:, JM_AXIS] = a
+    if jtype == JointType.REVOLUTE:
+      jm[:, JM_PIVOT] = pivot + pivot_noise * rng.normal(size=(n, 3))
+      jm[:, JM_THETA] = v + 0.01 * rng.normal(size=n)
+    elif jtype == JointType.PRISMATIC:
+      jm[:, JM_D] = v + 0.005 * rng.normal(size=n)
     rows.append(jm)
     states.append(np.full(n, s))
   return np.concatenate(rows), np.concatenate(states)

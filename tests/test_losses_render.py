@@ -8,6 +8,15 @@ import ml_collections
 import numpy as np
 
 from artsplat_jax import geometry as geo
+from artsplat_jax.geometry.joints import (
+  JM_AXIS,
+  JM_CHANNELS,
+  JM_PIVOT,
+  JM_TYPE,
+  JOINT_INFO,
+  MOVING_TYPES,
+  JointType,
+)
 from artsplat_jax.losses.render import render_loss
 from artsplat_jax.model import Gaussians
 from artsplat_jax.train.articulate import gaussians_to_state, part_joints
@@ -40,12 +49,12 @@ def scene():
     jnp.asarray(pivot[lbl]),
     jnp.asarray(value[sv, lbl]),
   )
-  jmap = np.zeros((S, V, H, W, 11), np.float32)
-  jmap[..., 0:3] = np.eye(3)[jt[lbl]]
-  jmap[..., 3:6] = axis[lbl]
-  jmap[..., 6:9] = pivot[lbl]
-  jmap[..., 9] = np.where(jt[lbl] == 1, value[sv, lbl], 0)
-  jmap[..., 10] = np.where(jt[lbl] == 2, value[sv, lbl], 0)
+  jmap = np.zeros((S, V, H, W, JM_CHANNELS), np.float32)
+  jmap[..., JM_TYPE] = np.eye(len(JointType))[jt[lbl]]
+  jmap[..., JM_AXIS] = axis[lbl]
+  jmap[..., JM_PIVOT] = pivot[lbl]
+  for t in MOVING_TYPES:
+    jmap[..., JOINT_INFO[t].value_channel] = np.where(jt[lbl] == t, value[sv, lbl], 0)
   batch = dict(part=jnp.asarray(part), mask=jnp.asarray(mask), joint_type=jnp.asarray(jt))
   return batch, jnp.asarray(jmap), means, rest, value
 

@@ -8,6 +8,15 @@ import numpy as np
 import pytest
 
 from artsplat_jax import geometry as geo
+from artsplat_jax.geometry.joints import (
+  JM_AXIS,
+  JM_CHANNELS,
+  JM_PIVOT,
+  JM_TYPE,
+  JOINT_INFO,
+  MOVING_TYPES,
+  JointType,
+)
 from artsplat_jax.losses import (
   compute_losses,
   consistency_loss,
@@ -49,14 +58,14 @@ def make_example(seed=0):
   pivot = np.zeros((K, 3), np.float32)
   pivot[1] = [0.2, 0.1, 0.0]
   value = np.array([[0, 0.3, 0.1, 0], [0, 0.9, 0.4, 0]], np.float32)  # [S, K]
-  jmap = np.zeros((S, V, H, W, 11), np.float32)
+  jmap = np.zeros((S, V, H, W, JM_CHANNELS), np.float32)
   lbl = np.clip(part, 0, None)
-  jmap[..., 0:3] = np.eye(3, dtype=np.float32)[jt[lbl]]
-  jmap[..., 3:6] = axis[lbl]
-  jmap[..., 6:9] = pivot[lbl]
+  jmap[..., JM_TYPE] = np.eye(len(JointType), dtype=np.float32)[jt[lbl]]
+  jmap[..., JM_AXIS] = axis[lbl]
+  jmap[..., JM_PIVOT] = pivot[lbl]
   sv = np.arange(S)[:, None, None, None]
-  jmap[..., 9] = np.where(jt[lbl] == 1, value[sv, lbl], 0)
-  jmap[..., 10] = np.where(jt[lbl] == 2, value[sv, lbl], 0)
+  for t in MOVING_TYPES:
+    jmap[..., JOINT_INFO[t].value_channel] = np.where(jt[lbl] == t, value[sv, lbl], 0)
   jmap[~mask] = 0
   depth = (1.0 + rng.random((S, V, H, W))).astype(np.float32) * mask
   ang = rng.normal(size=(S, V, 3)) * 0.3

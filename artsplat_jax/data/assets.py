@@ -31,7 +31,8 @@ import yourdfpy
 from lxml import etree
 from PIL import Image
 
-STATIC, REVOLUTE, PRISMATIC = 0, 1, 2
+from artsplat_jax.geometry.joints import URDF_TYPES, JointType, from_urdf
+
 _URDF_NAMES = ("mobility.urdf", "object.urdf")
 
 
@@ -43,13 +44,14 @@ class AssetError(ValueError):
 class Joint:
   """One actuated joint = one moving part, in the object frame, original units.
 
-  type: 1 revolute (also continuous) / 2 prismatic. axis: [3] unit vector. pivot: [3] a point
+  type: JointType.REVOLUTE (also URDF continuous) / PRISMATIC (`geometry.joints.URDF_TYPES`).
+  axis: [3] unit vector. pivot: [3] a point
   on the axis line. lower/upper: URDF limits (rad / length), lower < upper. child_link: the
   URDF link the joint moves (its part also holds the links fixed to it).
   """
 
   name: str
-  type: int
+  type: JointType
   axis: np.ndarray
   pivot: np.ndarray
   lower: float
@@ -356,7 +358,7 @@ def load_object(
   joints_by_child = {j.child: j for j in robot.joints}
   link_names = [l.name for l in robot.links]
   for j in robot.joints:
-    if j.type not in ("fixed", "revolute", "continuous", "prismatic"):
+    if j.type not in URDF_TYPES:
       raise AssetError(
         f"object {name} ({urdf_path.name}): joint {j.name} has unsupported type {j.type!r}"
       )
@@ -433,7 +435,7 @@ def load_object(
       @ _unit(j.axis if j.axis is not None else [1, 0, 0], f"object {name} joint {j.name}"),
       f"object {name} joint {j.name}",
     )
-    jtype = PRISMATIC if j.type == "prismatic" else REVOLUTE
+    jtype = from_urdf(j.type)  # j.type is not "fixed": moving joints only
     joints.append(
       Joint(
         name=j.name,

@@ -28,6 +28,7 @@ from artsplat_jax import io_json
 from artsplat_jax.data import antialias, cameras, render, states, store
 from artsplat_jax.data.assets import load_object
 from artsplat_jax.data.procedural import CATEGORIES, generate_object
+from artsplat_jax.geometry.joints import LENGTH_TYPES
 
 TRAIN, EVAL = "train", "eval"
 NUM_EVAL_INPUT = 4
@@ -96,7 +97,7 @@ def joint_meta(obj, plan) -> dict:
     if obj.joints
     else np.zeros((len(plan["states"]), 0))
   )
-  vals = vals * np.where(np.array(types) == 2, sc, 1.0)[None] if types else vals
+  vals = vals * np.where(np.isin(types, LENGTH_TYPES), sc, 1.0)[None] if types else vals
   return dict(
     joints=dict(
       names=[j.name for j in obj.joints],

@@ -1,7 +1,7 @@
 """Ground-truth joint tables and the 11-channel per-pixel joint map (paper App. B; numpy).
 
-Channels: 0-2 one-hot type (static, revolute, prismatic), 3-5 unit axis, 6-8 pivot, 9 θ (rad),
-10 d (normalized units); θ and d are measured from the lower limit. Static pixels get
+Channels (`geometry.joints`, JM_*): 0-2 one-hot type (static, revolute, prismatic), 3-5 unit axis,
+6-8 pivot, 9 θ (rad), 10 d (normalized units); θ and d are measured from the lower limit. Static pixels get
 [1, 0, 0] and zeros; background pixels are all zero (and invalid in the mask).
 
 Joint tables have K = max_parts + 1 rows: row 0 the static base, row k part k, unused rows zero
@@ -14,8 +14,17 @@ from __future__ import annotations
 import numpy as np
 
 from artsplat_jax import geometry
+from artsplat_jax.geometry.joints import (
+  JM_AXIS,
+  JM_CHANNELS,
+  JM_PIVOT,
+  JM_TYPE,
+  JOINT_INFO,
+  LENGTH_TYPES,
+  MOVING_TYPES,
+  JointType,
+)
 
-NUM_CHANNELS = 11
 DEFAULT_MAX_PARTS = 7  # K = 8 rows
 
 
@@ -53,7 +62,7 @@ def canonicalize_joints(joint_type, axis, pivot, extri0, rbar):
   a = np.asarray(axis, np.float64) @ R.T
   p = (np.asarray(pivot, np.float64) @ R.T + t) / float(rbar)
   p = np.asarray(geometry.closest_point_on_line(np.zeros_like(p), p, a), np.float64)
-  moving = (np.asarray(joint_type) > 0)[:, None]
+  moving = (np.asarray(joint_type) != JointType.STATIC)[:, None]
   return (np.where(moving, a, 0.0).astype(np.float32), np.where(moving, p, 0.0).astype(np.float32))
 
 
@@ -63,7 +72,7 @@ def joint_value_table(values, joint_type, rbar, max_parts: int = DEFAULT_MAX_PAR
   S, J = v.shape
   out = np.zeros((S, max_parts + 1), np.float32)
   jt = np.asarray(joint_type)[1 : J + 1]
-  scale = np.where(jt == geometry.PRISMATIC, 1.0 / float(rbar), 1.0)
+  scale = np.where(np.isin(jt, LENGTH_TYPES), 1.0 / float(rbar), 1.0)
   out[:, 1 : J + 1] = v * scale[None]
   return out
 
@@ -79,12 +88,12 @@ def joint_map(part, joint_type, joint_axis, joint_pivot, joint_value):
   if part.size and part.max() >= K:
     raise ValueError(f"joint_map: part label {part.max()} >= K = {K} joint rows")
   jt = np.asarray(joint_type)
-  table = np.zeros((K + 1, NUM_CHANNELS), np.float32)  # row K = background
-  table[np.arange(K), jt] = 1.0
-  table[:K, 3:6] = joint_axis
-  table[:K, 6:9] = joint_pivot
+  table = np.zeros((K + 1, JM_CHANNELS), np.float32)  # row K = background
+  table[np.arange(K), JM_TYPE.start + jt] = 1.0
+  table[:K, JM_AXIS] = joint_axis
+  table[:K, JM_PIVOT] = joint_pivot
   val = np.asarray(joint_value, np.float32)
-  table[:K, 9] = np.where(jt == geometry.REVOLUTE, val, 0.0)
-  table[:K, 10] = np.where(jt == geometry.PRISMATIC, val, 0.0)
+  for t in MOVING_TYPES:
+    table[:K, JOINT_INFO[t].value_channel] = np.where(jt == t, val, 0.0)
   idx = np.where(part < 0, K, part)
   return table[idx]

@@ -16,6 +16,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from artsplat_jax.eval.metrics import axis_angle_deg, axis_position
+from artsplat_jax.geometry.joints import JointType, joint_info
 
 __all__ = ["JointSpec", "Matching", "match_parts", "UNMATCHED_ANG", "UNMATCHED_POS"]
 
@@ -26,7 +27,7 @@ _FORBIDDEN = 1e6
 
 @dataclasses.dataclass(frozen=True)
 class JointSpec:
-  """A joint for matching: type (1 revolute / 2 prismatic), axis [3], pivot [3] (revolute),
+  """A joint for matching: type (`JointType`: 1 revolute / 2 prismatic), axis [3], pivot [3] (revolute),
   optional values [S] (theta rad / d per observed state; NaN = unknown)."""
 
   joint_type: int
@@ -51,7 +52,8 @@ class Matching:
 def pair_errors(pred: JointSpec, gt: JointSpec) -> tuple[float, float]:
   """(Ang deg, Pos) of one pair; Pos = 0 for prismatic GT joints (not scored)."""
   ang = axis_angle_deg(pred.axis, gt.axis)
-  pos = axis_position(pred.pivot, pred.axis, gt.pivot, gt.axis) if gt.joint_type == 1 else 0.0
+  scored = joint_info(gt.joint_type).has_pivot
+  pos = axis_position(pred.pivot, pred.axis, gt.pivot, gt.axis) if scored else 0.0
   return ang, pos
 
 
@@ -64,7 +66,7 @@ def state_error(pred: JointSpec, gt: JointSpec) -> float:
   if not ok.any():
     return 0.0
   d = np.abs(a[ok] - b[ok])
-  return float(np.mean(np.degrees(d) if gt.joint_type == 1 else 10.0 * d))
+  return float(np.mean(np.degrees(d) if gt.joint_type == JointType.REVOLUTE else 10.0 * d))
 
 
 def match_parts(preds: list, gts: list) -> Matching:
@@ -84,7 +86,7 @@ def match_parts(preds: list, gts: list) -> Matching:
     rows, cols = linear_sum_assignment(cost)
     pairs = [(int(r), int(c)) for r, c in zip(rows, cols) if cost[r, c] < _FORBIDDEN]
   ang = np.full(g, UNMATCHED_ANG)
-  pos = np.array([UNMATCHED_POS if b.joint_type == 1 else 0.0 for b in gts])
+  pos = np.array([UNMATCHED_POS if joint_info(b.joint_type).has_pivot else 0.0 for b in gts])
   for i, j in pairs:
     ang[j], pos[j] = errs[i, j]
   matched_g = {j for _, j in pairs}

@@ -29,6 +29,7 @@ from artsplat_jax.eval.matching import JointSpec, match_parts
 from artsplat_jax.eval.meshing import sample_surface, tsdf_fusion
 from artsplat_jax.eval.metrics import chamfer, psnr, psnr_masked, ssim
 from artsplat_jax.eval.visibility import seen_mask
+from artsplat_jax.geometry.joints import MOVING_TYPES, JointType
 from artsplat_jax.geometry.surfaces import density_mesh
 from artsplat_jax.infer.articulate import articulate_to
 from artsplat_jax.infer.reconstruction import Reconstruction
@@ -64,7 +65,7 @@ def gt_joints(example: dict) -> list:
   """GT movable joints [(part id k, JointSpec)] of an example (rows k >= 1 with part_valid)."""
   out = []
   for k in range(1, len(example["joint_type"])):
-    if bool(example["part_valid"][k]) and int(example["joint_type"][k]) in (1, 2):
+    if bool(example["part_valid"][k]) and int(example["joint_type"][k]) in MOVING_TYPES:
       vals = np.asarray(example["joint_value"], float)[:, k] if "joint_value" in example else None
       out.append(
         (
@@ -130,7 +131,7 @@ def evaluate_reconstruction(
     for p in recon.parts
   ]
   m = match_parts(preds, [j for _, j in gts])
-  rev = [i for i, (_, j) in enumerate(gts) if j.joint_type == 1]
+  rev = [i for i, (_, j) in enumerate(gts) if j.joint_type == JointType.REVOLUTE]
   res = dict(
     n_gt=len(gts),
     n_pred=len(preds),

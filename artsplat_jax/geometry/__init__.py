@@ -1,4 +1,5 @@
-"""Pure-jnp geometry: quaternions, rotations, lines, cameras and the articulation transform.
+"""Pure-jnp geometry: quaternions, rotations, lines, cameras, joint semantics and the
+articulation transform.
 
 Every function takes any leading batch dimensions, is jit/vmap/grad-safe and has finite values
 and gradients at degenerate inputs (zero vectors, zero angles, coincident points).
@@ -6,7 +7,7 @@ Quaternions are (w, x, y, z); cameras are OpenCV world-to-camera.
 """
 
 from artsplat_jax.geometry._safe import safe_norm, safe_normalize, safe_sqrt
-from artsplat_jax.geometry.articulation import PRISMATIC, REVOLUTE, STATIC, articulate
+from artsplat_jax.geometry.articulation import articulate
 from artsplat_jax.geometry.camera import (
   camera_centers,
   compose_extrinsics,
@@ -21,6 +22,24 @@ from artsplat_jax.geometry.camera import (
   transform_points,
   unproject_depth,
   vggt_to_pixel_center_K,
+)
+from artsplat_jax.geometry.joints import (
+  JM_AXIS,
+  JM_CHANNELS,
+  JM_D,
+  JM_INVARIANT,
+  JM_PIVOT,
+  JM_THETA,
+  JM_TYPE,
+  JM_VARIANT,
+  JOINT_INFO,
+  LENGTH_TYPES,
+  MOVING_TYPES,
+  URDF_TYPES,
+  JointInfo,
+  JointType,
+  from_urdf,
+  joint_info,
 )
 from artsplat_jax.geometry.lines import (
   axis_angle_error_deg,
@@ -43,9 +62,22 @@ from artsplat_jax.geometry.quaternion import (
 from artsplat_jax.geometry.rotation import rodrigues, rotation_angle, skew
 
 __all__ = [
-  "STATIC",
-  "REVOLUTE",
-  "PRISMATIC",
+  "JM_AXIS",
+  "JM_CHANNELS",
+  "JM_D",
+  "JM_INVARIANT",
+  "JM_PIVOT",
+  "JM_THETA",
+  "JM_TYPE",
+  "JM_VARIANT",
+  "JOINT_INFO",
+  "LENGTH_TYPES",
+  "MOVING_TYPES",
+  "URDF_TYPES",
+  "JointInfo",
+  "JointType",
+  "from_urdf",
+  "joint_info",
   "articulate",
   "axis_angle_error_deg",
   "camera_centers",

@@ -1,6 +1,6 @@
 """The articulation transform of the paper (Eq. 4), applied per Gaussian.
 
-Joint types: 0 static, 1 revolute, 2 prismatic. Frames: means, axis and pivot in one common
+Joint types and their transforms: `geometry.joints` (`JointType`, `JOINT_INFO`). Frames: means, axis and pivot in one common
 world frame (the canonical normalized frame in this project); delta is an angle in radians
 (revolute) or a displacement in the units of `means` (prismatic).
 """
@@ -8,10 +8,7 @@ world frame (the canonical normalized frame in this project); delta is an angle 
 import jax.numpy as jnp
 
 from artsplat_jax.geometry._safe import safe_normalize
-from artsplat_jax.geometry.quaternion import quat_from_axis_angle, quat_multiply
-from artsplat_jax.geometry.rotation import rodrigues
-
-STATIC, REVOLUTE, PRISMATIC = 0, 1, 2
+from artsplat_jax.geometry.joints import JOINT_INFO, MOVING_TYPES
 
 
 def articulate(means, quats, joint_type, axis, pivot, delta):
@@ -20,7 +17,7 @@ def articulate(means, quats, joint_type, axis, pivot, delta):
   Args:
     means: [..., 3] Gaussian centres.
     quats: [..., 4] Gaussian rotations, wxyz.
-    joint_type: [...] int, 0 static / 1 revolute / 2 prismatic.
+    joint_type: [...] int `JointType` code (0 static / 1 revolute / 2 prismatic).
     axis: [..., 3] joint axis (normalized inside; zero axis = no motion).
     pivot: [..., 3] a point on the axis (revolute only).
     delta: [...] motion Δθ (rad) or Δd.
@@ -47,17 +44,11 @@ def articulate(means, quats, joint_type, axis, pivot, delta):
   pivot = jnp.broadcast_to(pivot, shape + (3,))
   delta = jnp.broadcast_to(delta, shape)
   jt = jnp.broadcast_to(joint_type, shape)
-  is_rev = jt == REVOLUTE
-  is_pri = jt == PRISMATIC
-  # Feed zero motion to the branch that is not taken so neither branch can produce NaN.
-  d_rev = jnp.where(is_rev, delta, 0.0)
-  d_pri = jnp.where(is_pri, delta, 0.0)
-  R = rodrigues(a, d_rev)
-  rev_means = jnp.einsum("...ij,...j->...i", R, means - pivot) + pivot
-  rev_quats = quat_multiply(quat_from_axis_angle(a, d_rev), quats)
-  pri_means = means + d_pri[..., None] * a
-  out_means = jnp.where(
-    is_rev[..., None], rev_means, jnp.where(is_pri[..., None], pri_means, means)
-  )
-  out_quats = jnp.where(is_rev[..., None], rev_quats, quats)
+  out_means, out_quats = means, quats  # static (and unknown codes): no motion
+  for t in MOVING_TYPES:  # the types' selections are disjoint, so the order does not matter
+    sel = jt == t
+    # Feed zero motion to the branches that are not taken so none can produce NaN.
+    m, q = JOINT_INFO[t].transform(means, quats, a, pivot, jnp.where(sel, delta, 0.0))
+    out_means = jnp.where(sel[..., None], m, out_means)
+    out_quats = jnp.where(sel[..., None], q, out_quats)
   return out_means, out_quats

@@ -18,7 +18,14 @@ Used by the consistency loss (`part_means`), the rendering loss and stage-2 trai
 import jax.numpy as jnp
 
 from artsplat_jax.geometry._safe import safe_normalize
-from artsplat_jax.geometry.articulation import PRISMATIC, REVOLUTE, articulate
+from artsplat_jax.geometry.articulation import articulate
+from artsplat_jax.geometry.joints import (
+  JM_AXIS,
+  JM_PIVOT,
+  JOINT_INFO,
+  MOVING_TYPES,
+  JointType,
+)
 
 
 def part_means(values, part, mask, num_parts):
@@ -49,11 +56,15 @@ def part_joints(joint_map, part, mask, joint_type):
   k = joint_type.shape[-1]
   means, counts = part_means(joint_map.astype(jnp.float32), part, mask, k)  # [S,K,11], [S,K]
   tot = jnp.sum(counts, axis=0)  # [K]
-  inv = jnp.einsum("sk,skc->kc", counts, means[..., 3:9]) / jnp.maximum(tot, 1.0)[:, None]
-  value = jnp.where(
-    joint_type == REVOLUTE, means[..., 9], jnp.where(joint_type == PRISMATIC, means[..., 10], 0.0)
+  lines = slice(JM_AXIS.start, JM_PIVOT.stop)  # axis and pivot, averaged over all states
+  inv = jnp.einsum("sk,skc->kc", counts, means[..., lines]) / jnp.maximum(tot, 1.0)[:, None]
+  n_axis = JM_AXIS.stop - JM_AXIS.start
+  value = jnp.zeros_like(means[..., 0])  # static: 0
+  for t in reversed(MOVING_TYPES):
+    value = jnp.where(joint_type == t, means[..., JOINT_INFO[t].value_channel], value)
+  return dict(
+    axis=safe_normalize(inv[:, :n_axis]), pivot=inv[:, n_axis:], value=value, present=counts > 0
   )
-  return dict(axis=safe_normalize(inv[:, 0:3]), pivot=inv[:, 3:6], value=value, present=counts > 0)
 
 
 def gaussians_to_state(means, quats, joint_map, part, mask, joint_type, target):
@@ -70,11 +81,11 @@ def gaussians_to_state(means, quats, joint_map, part, mask, joint_type, target):
   pj = part_joints(joint_map, part, mask, joint_type)
   n_states = means.shape[0]
   lbl = jnp.clip(part, 0, None)  # bg -> row 0 (static) below
-  moving = (part >= 1) & (joint_type[lbl] > 0)
+  moving = (part >= 1) & (joint_type[lbl] != JointType.STATIC)
   state_of = jnp.arange(n_states).reshape((n_states,) + (1,) * (part.ndim - 1))
   v_src = pj["value"][state_of, lbl]  # [S, V, H, W]
   v_tgt = pj["value"][target][lbl]
   ok = moving & pj["present"][state_of, lbl] & pj["present"][target][lbl]
   delta = jnp.where(ok, v_tgt - v_src, 0.0)
-  jtype = jnp.where(ok, joint_type[lbl], 0)
+  jtype = jnp.where(ok, joint_type[lbl], JointType.STATIC)
   return articulate(means, quats, jtype, pj["axis"][lbl], pj["pivot"][lbl], delta)

@@ -16,6 +16,7 @@ import numpy as np
 from plyfile import PlyData, PlyElement
 
 from artsplat_jax import io_json
+from artsplat_jax.geometry.joints import JointType, joint_info
 from artsplat_jax.infer.articulate import _filled_values, articulate_to, part_targets
 from artsplat_jax.infer.reconstruction import Reconstruction
 from artsplat_jax.infer.reconstruction_file import save_reconstruction
@@ -210,9 +211,9 @@ def joints_dict(recon: Reconstruction, rbar: float | None = None) -> dict:
         index=p.index,
         type=p.type_name,
         axis=_floats(p.axis),
-        pivot=_floats(p.pivot) if p.joint_type == 1 else None,
+        pivot=_floats(p.pivot) if joint_info(p.joint_type).has_pivot else None,
         values=_floats(p.values),
-        value_unit="rad" if p.joint_type == 1 else "normalized",
+        value_unit=joint_info(p.joint_type).unit,
         num_gaussians=p.support,
         confidence=float(p.confidence),
         warning=p.warning,
@@ -402,7 +403,7 @@ def write_urdf(
   for p in recon.parts:
     a = R @ np.asarray(p.axis, np.float64)
     axes.append(a / np.linalg.norm(a))
-    origins.append(to_u(p.pivot) if p.joint_type == 1 else np.zeros(3))
+    origins.append(to_u(p.pivot) if joint_info(p.joint_type).has_pivot else np.zeros(3))
 
   def link(k, lname):
     o = origins[k]
@@ -468,12 +469,11 @@ def write_urdf(
     xml.append(lx)
     lo, hi = _limits(p)
     a = axes[k]
-    if p.joint_type == 1:
-      jt = "revolute"
+    jt = joint_info(p.joint_type).urdf
+    if p.joint_type == JointType.REVOLUTE:
       r = com - (com @ a) * a  # COM offset from the hinge line
       eff = float(a @ inertia @ a + mass * (r @ r))
     else:
-      jt = "prismatic"
       lo, hi = lo * scale, hi * scale
       eff = mass
     damping = eff / URDF_DAMPING_TIME
@@ -628,7 +628,7 @@ def axis_segment(recon: Reconstruction, part, state: int):
   pts = recon.means[sel]
   c = pts.mean(0)
   a = np.asarray(part.axis, float)
-  if part.joint_type == 1:
+  if joint_info(part.joint_type).has_pivot:
     c = part.pivot + ((c - part.pivot) @ a) * a
   half = max(float(np.ptp(pts @ a)) * 0.6, 0.05)
   return np.stack([c - half * a, c + half * a])
@@ -660,7 +660,7 @@ def write_axis_overlays(out_dir, recon: Reconstruction, images) -> list:
         uv = (pc[:, :2] / pc[:, 2:]) * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]] - 0.5
         col = _PART_COLORS[(p.index - 1) % len(_PART_COLORS)]
         draw.line([tuple(uv[0]), tuple(uv[1])], fill=col, width=3)
-        draw.text(tuple(uv[1] + 3), f"{p.index}{'R' if p.joint_type == 1 else 'P'}", fill=col)
+        draw.text(tuple(uv[1] + 3), f"{p.index}{joint_info(p.joint_type).symbol}", fill=col)
       path = out_dir / f"axes_s{s}_v{v}.png"
       im.save(path)
       paths.append(path)

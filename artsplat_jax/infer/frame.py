@@ -21,6 +21,7 @@ import dataclasses
 
 import numpy as np
 
+from artsplat_jax.geometry.joints import joint_info
 from artsplat_jax.infer.reconstruction import Reconstruction
 
 __all__ = [
@@ -123,7 +124,7 @@ def transform_reconstruction(recon: Reconstruction, T) -> Reconstruction:
   for p in recon.parts:
     a = R @ np.asarray(p.axis, np.float64)
     a /= np.linalg.norm(a)
-    if p.joint_type == 1:
+    if joint_info(p.joint_type).has_pivot:
       piv = R @ np.asarray(p.pivot, np.float64) + t
       piv = piv - (piv @ a) * a
     else:

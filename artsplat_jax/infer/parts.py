@@ -6,8 +6,9 @@ direction a alone; HDBSCAN infers the number of parts. To scale to millions of G
 a fixed-size random subsample and assign every Gaussian to the nearest cluster centroid in the
 same feature space (HDBSCAN's cost grows super-linearly; the centroid assignment is O(N K)).
 
-Joint-map channel layout (docs/INTERFACES.md): 0-2 type logits, 3-5 unit axis, 6-8 pivot,
-9 theta (rad), 10 d (normalized units); theta/d are absolute from the closed configuration.
+Joint-map channel layout (`geometry.joints`, docs/INTERFACES.md): 0-2 type logits, 3-5 unit
+axis, 6-8 pivot, 9 theta (rad), 10 d (normalized units); theta/d are absolute from the closed
+configuration.
 Axis signs are used as predicted (the training target fixes a sign per joint, and theta's sign is
 tied to it), so a and -a are different features here.
 """
@@ -19,6 +20,18 @@ import warnings
 
 import numpy as np
 from sklearn.cluster import HDBSCAN
+
+from artsplat_jax.geometry.joints import (
+  JM_AXIS,
+  JM_CHANNELS,
+  JM_D,
+  JM_PIVOT,
+  JM_THETA,
+  JM_TYPE,
+  MOVING_TYPES,
+  JointType,
+  joint_info,
+)
 
 __all__ = [
   "PartConfig",
@@ -33,8 +46,6 @@ __all__ = [
   "COINCIDENT_VALUE",
 ]
 
-STATIC, REVOLUTE, PRISMATIC = 0, 1, 2
-
 # Two discovered parts whose joints coincide are one part that clustering or the motion split
 # cut in two (seen with the tiny model: one drawer came out as a state-A part and a state-B
 # part with the same axis and value). They coincide when the axes are within a degree, the
@@ -45,7 +56,6 @@ COINCIDENT_AXIS_DEG = 1.0
 COINCIDENT_PIVOT = 0.005
 COINCIDENT_VALUE_RAD = np.radians(1.0)
 COINCIDENT_VALUE = 0.005
-_TYPE_NAMES = {REVOLUTE: "revolute", PRISMATIC: "prismatic"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,7 +106,7 @@ class Part:
   """One discovered movable part (canonical normalized frame of the first input camera).
 
   index: part id (>= 1; 0 is the static base) as used in `PartSegmentation.labels`.
-  joint_type: 1 revolute, 2 prismatic.
+  joint_type: JointType.REVOLUTE (1) or PRISMATIC (2).
   axis [3]: unit axis. pivot [3]: point of the axis line closest to the origin (revolute;
     zeros for prismatic, where no pivot is defined).
   values [S]: theta_bar (rad) or d_bar (normalized units) per observed state; NaN where no
@@ -117,7 +127,7 @@ class Part:
 
   @property
   def type_name(self) -> str:
-    return _TYPE_NAMES[self.joint_type]
+    return joint_info(self.joint_type).name
 
 
 @dataclasses.dataclass
@@ -134,12 +144,12 @@ def joint_features(joint_map: np.ndarray, joint_type: int) -> np.ndarray:
 
   Args:
     joint_map: [.., 11] joint-map channels (canonical normalized frame).
-    joint_type: 1 or 2.
+    joint_type: JointType.REVOLUTE or PRISMATIC.
   """
-  a = joint_map[..., 3:6]
-  if joint_type == REVOLUTE:
-    return np.concatenate([a, np.cross(a, joint_map[..., 6:9])], -1)
-  if joint_type == PRISMATIC:
+  a = joint_map[..., JM_AXIS]
+  if joint_type == JointType.REVOLUTE:
+    return np.concatenate([a, np.cross(a, joint_map[..., JM_PIVOT])], -1)
+  if joint_type == JointType.PRISMATIC:
     return a
   raise ValueError(f"joint_features: joint_type must be 1 or 2, got {joint_type}")
 
@@ -203,21 +213,20 @@ def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
 
 def _fit_part(jm, w, st, jtype, num_states):
   """Part-level joint from member Gaussians: axis, pivot, values per state, spreads."""
-  axes = _unit(jm[:, 3:6])
+  axes = _unit(jm[:, JM_AXIS])
   axis = _mean_axis(axes, w)
   cosang = np.clip(axes @ axis, -1.0, 1.0)
   axis_spread = float(np.degrees(np.average(np.arccos(cosang), weights=w)))
-  if jtype == REVOLUTE:
-    piv = np.average(jm[:, 6:9], axis=0, weights=w)
+  if jtype == JointType.REVOLUTE:
+    piv = np.average(jm[:, JM_PIVOT], axis=0, weights=w)
     pivot = piv - (piv @ axis) * axis  # closest point of the line to the origin
-    off = jm[:, 6:9] - pivot
+    off = jm[:, JM_PIVOT] - pivot
     perp = off - (off @ axis)[:, None] * axis
     pivot_spread = float(np.average(np.linalg.norm(perp, axis=-1), weights=w))
-    chan = 9
   else:
     pivot = np.zeros(3)
     pivot_spread = 0.0
-    chan = 10
+  chan = joint_info(jtype).value_channel
   # theta_bar / d_bar per state: the paper averages; we take the weighted median, which
   # equals the mean for clean parts but ignores the few Gaussians a neighbouring part lends
   # a cluster at its border (merged boundary voxels, assignment noise).
@@ -231,9 +240,9 @@ def _fit_part(jm, w, st, jtype, num_states):
 
 def _closed_positions(pos, jm, jtype, axis, pivot):
   """Positions moved to the closed configuration (value 0) with the part-level joint."""
-  if jtype == PRISMATIC:
-    return pos - jm[:, 10:11] * axis
-  ang = -jm[:, 9]
+  if jtype == JointType.PRISMATIC:
+    return pos - jm[:, JM_D, None] * axis
+  ang = -jm[:, JM_THETA]
   k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
   r = pos - pivot
   kr, kkr = r @ k.T, r @ (k @ k).T
@@ -266,8 +275,8 @@ def _split_by_motion(mem, jm, st, pos, jtype, num_states, cfg, min_size, rng):
   from scipy.sparse.csgraph import connected_components
   from scipy.spatial import cKDTree
 
-  chan = 9 if jtype == REVOLUTE else 10
-  gap = cfg.split_gap_rad if jtype == REVOLUTE else cfg.split_gap
+  chan = joint_info(jtype).value_channel
+  gap = cfg.split_gap_rad if jtype == JointType.REVOLUTE else cfg.split_gap
   w = np.ones(mem.size)
   axis, pivot, _, _, _ = _fit_part(jm[mem], w, st[mem], jtype, num_states)
   closed = _closed_positions(pos[mem], jm[mem], jtype, axis, pivot)
@@ -324,7 +333,7 @@ def _same_joint(a, b, jtype, cfg) -> bool:
   cos = float(np.clip(a[0] @ b[0], -1, 1))
   if np.degrees(np.arccos(cos)) > cfg.merge_angle_deg:
     return False
-  if jtype == PRISMATIC:
+  if jtype == JointType.PRISMATIC:
     return True
   d = b[1] - a[1]
   perp = d - (d @ a[0]) * a[0]
@@ -355,8 +364,8 @@ def discover_parts(
   """
   joint_map = np.asarray(joint_map, np.float64)
   state = np.asarray(state, np.int64)
-  if joint_map.ndim != 2 or joint_map.shape[1] != 11:
-    raise ValueError(f"discover_parts: joint_map must be [M, 11], got {joint_map.shape}")
+  if joint_map.ndim != 2 or joint_map.shape[1] != JM_CHANNELS:
+    raise ValueError(f"discover_parts: joint_map must be [M, {JM_CHANNELS}], got {joint_map.shape}")
   m = joint_map.shape[0]
   if state.shape != (m,):
     raise ValueError(f"discover_parts: state must be [M={m}], got {state.shape}")
@@ -372,11 +381,11 @@ def discover_parts(
   w = np.where(w > 0, w, 1e-6)  # a zero-opacity part still gets defined means
 
   rng = np.random.default_rng(config.seed)
-  jtype = joint_map[:, 0:3].argmax(-1)
+  jtype = joint_map[:, JM_TYPE].argmax(-1)
   labels = np.zeros(m, np.int32)
   parts: list[Part] = []
   min_size = max(config.min_part_size, int(config.min_part_fraction * m))
-  for t in (REVOLUTE, PRISMATIC):
+  for t in MOVING_TYPES:
     idx = np.flatnonzero(jtype == t)
     if idx.size < min_size:
       continue
@@ -433,11 +442,11 @@ def _coincide(a: Part, b: Part, cfg: PartConfig) -> bool:
   cos = float(np.clip(np.dot(a.axis, b.axis), -1.0, 1.0))
   if np.degrees(np.arccos(cos)) > cfg.coincident_angle_deg:
     return False
-  if a.joint_type == REVOLUTE:
+  if a.joint_type == JointType.REVOLUTE:
     d = np.asarray(b.pivot, np.float64) - np.asarray(a.pivot, np.float64)
     if np.linalg.norm(d - (d @ a.axis) * np.asarray(a.axis)) > cfg.coincident_pivot:
       return False
-  tol = cfg.coincident_value_rad if a.joint_type == REVOLUTE else cfg.coincident_value
+  tol = cfg.coincident_value_rad if a.joint_type == JointType.REVOLUTE else cfg.coincident_value
   va, vb = np.asarray(a.values, np.float64), np.asarray(b.values, np.float64)
   both = np.isfinite(va) & np.isfinite(vb)
   if both.any():
@@ -507,7 +516,7 @@ def _make_part(index, t, mem, prob, joint_map, w, state, num_states, m, cfg) -> 
   )
   seen = values[np.isfinite(values)]
   motion = float(seen.max() - seen.min()) if seen.size >= 2 else 0.0
-  if t == REVOLUTE:
+  if t == JointType.REVOLUTE:
     small = cfg.small_rotation_deg
     motion_obs = float(np.degrees(motion))
     unit = "deg"
@@ -517,18 +526,18 @@ def _make_part(index, t, mem, prob, joint_map, w, state, num_states, m, cfg) -> 
     unit = "normalized units"
   motion_term = float(min(1.0, motion_obs / small))
   axis_term = float(np.exp(-axis_spread / 10.0))
-  pivot_term = float(np.exp(-pivot_spread / 0.05)) if t == REVOLUTE else 1.0
+  pivot_term = float(np.exp(-pivot_spread / 0.05)) if t == JointType.REVOLUTE else 1.0
   support_term = float(np.clip(prob, 0.0, 1.0))
   confidence = support_term * axis_term * pivot_term * motion_term
   warning = None
   if seen.size < 2:
     warning = (
-      f"part {index} ({_TYPE_NAMES[t]}) was observed in fewer than 2 states: its "
+      f"part {index} ({joint_info(t).name}) was observed in fewer than 2 states: its "
       "motion between states is unknown"
     )
   elif motion_obs < small:
     warning = (
-      f"part {index} ({_TYPE_NAMES[t]}) moved only {motion_obs:.3g} {unit} between "
+      f"part {index} ({joint_info(t).name}) moved only {motion_obs:.3g} {unit} between "
       f"the observed states (< {small:g}): the axis is poorly constrained by the "
       "observations; distrust this joint"
     )

@@ -17,6 +17,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from artsplat_jax.geometry.joints import JM_CHANNELS
 from artsplat_jax.infer.merge import voxel_merge
 from artsplat_jax.infer.parts import PartConfig, discover_parts
 
@@ -120,8 +121,10 @@ def postprocess(
   s_, v_, h_, w_ = means.shape[:4]
   n = s_ * v_ * h_ * w_
   jm = np.asarray(_get(preds, "joint_map"), np.float32)
-  if jm.shape != (s_, v_, h_, w_, 11):
-    raise ValueError(f"postprocess: joint_map must be {(s_, v_, h_, w_, 11)}, got {jm.shape}")
+  if jm.shape != (s_, v_, h_, w_, JM_CHANNELS):
+    raise ValueError(
+      f"postprocess: joint_map must be {(s_, v_, h_, w_, JM_CHANNELS)}, got {jm.shape}"
+    )
   conf = _get(preds, "merge_conf")
   conf = np.zeros(n, np.float32) if conf is None else np.asarray(conf, np.float32).reshape(n)
   opac = np.asarray(_get(g, "opacities"), np.float32).reshape(n)
@@ -154,7 +157,7 @@ def postprocess(
       ],
       -1,
     )
-  jm_flat = jm.reshape(n, 11)
+  jm_flat = jm.reshape(n, JM_CHANNELS)
   t1 = time.perf_counter()
   if config.voxel_size is None:
     m_pts, m_state = means.reshape(n, 3)[keep], state[keep]

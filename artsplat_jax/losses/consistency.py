@@ -11,6 +11,7 @@ states we average over all state pairs (s < s'); for S = 2 this is exactly the p
 import jax.numpy as jnp
 
 from artsplat_jax.geometry import safe_norm
+from artsplat_jax.geometry.joints import JM_INVARIANT, JointType
 from artsplat_jax.geometry.parts import part_means  # noqa: F401 (also re-exported by losses)
 from artsplat_jax.losses._masked import field
 
@@ -28,11 +29,11 @@ def consistency_loss(preds, batch, cfg):
     dict: consist.
   """
   del cfg
-  jinv = field(preds, "joint_map")[..., 0:9].astype(jnp.float32)
+  jinv = field(preds, "joint_map")[..., JM_INVARIANT].astype(jnp.float32)
   jt, pv = batch["joint_type"], batch["part_valid"]
   k = jt.shape[-1]
   means, counts = part_means(jinv, batch["part"], batch["mask"], k)
-  moving = pv & (jt > 0)
+  moving = pv & (jt != JointType.STATIC)
   n_states = means.shape[0]
   total, n = 0.0, 0.0
   for s in range(n_states):

@@ -23,6 +23,15 @@ import jax
 import jax.numpy as jnp
 
 from artsplat_jax.geometry import perpendicular_distance
+from artsplat_jax.geometry.joints import (
+  JM_AXIS,
+  JM_CHANNELS,
+  JM_D,
+  JM_PIVOT,
+  JM_THETA,
+  JM_TYPE,
+  JointType,
+)
 from artsplat_jax.losses._masked import field, huber, masked_mean
 
 
@@ -40,19 +49,19 @@ def joint_loss(preds, batch, cfg):
   """
   pred = field(preds, "joint_map").astype(jnp.float32)
   gt, fg = batch["joint_map"], batch["mask"]
-  if pred.shape != gt.shape or pred.shape[-1] != 11 or fg.shape != gt.shape[:-1]:
+  if pred.shape != gt.shape or pred.shape[-1] != JM_CHANNELS or fg.shape != gt.shape[:-1]:
     raise ValueError(
       f"joint_loss: pred {pred.shape}, GT {gt.shape} must be [S,V,H,W,11] and "
       f"mask {fg.shape} [S,V,H,W]"
     )
-  onehot = gt[..., 0:3]
-  rev = fg & (onehot[..., 1] > 0.5)
-  pri = fg & (onehot[..., 2] > 0.5)
-  ce = -jnp.sum(onehot * jax.nn.log_softmax(pred[..., 0:3], axis=-1), axis=-1)
-  axis_l1 = jnp.sum(jnp.abs(pred[..., 3:6] - gt[..., 3:6]), axis=-1)
-  dperp = perpendicular_distance(pred[..., 6:9], gt[..., 6:9], gt[..., 3:6])
+  onehot = gt[..., JM_TYPE]
+  rev = fg & (onehot[..., JointType.REVOLUTE] > 0.5)
+  pri = fg & (onehot[..., JointType.PRISMATIC] > 0.5)
+  ce = -jnp.sum(onehot * jax.nn.log_softmax(pred[..., JM_TYPE], axis=-1), axis=-1)
+  axis_l1 = jnp.sum(jnp.abs(pred[..., JM_AXIS] - gt[..., JM_AXIS]), axis=-1)
+  dperp = perpendicular_distance(pred[..., JM_PIVOT], gt[..., JM_PIVOT], gt[..., JM_AXIS])
   if cfg.get("type_balance", False):
-    cls = [fg & (onehot[..., c] > 0.5) for c in range(3)]
+    cls = [fg & (onehot[..., c] > 0.5) for c in JointType]
     present = jnp.stack([jnp.any(m) for m in cls]).astype(jnp.float32)
     per_cls = jnp.stack([masked_mean(ce, m) for m in cls])
     joint_type = jnp.sum(per_cls * present) / jnp.maximum(jnp.sum(present), 1.0)
@@ -62,8 +71,10 @@ def joint_loss(preds, batch, cfg):
     joint_type=joint_type,
     joint_axis=masked_mean(axis_l1, rev | pri),
     joint_pivot=masked_mean(dperp, rev),
-    joint_theta=masked_mean(huber(pred[..., 9] - gt[..., 9], cfg.huber_delta_theta), rev),
-    joint_d=masked_mean(huber(pred[..., 10] - gt[..., 10], cfg.huber_delta_d), pri),
+    joint_theta=masked_mean(
+      huber(pred[..., JM_THETA] - gt[..., JM_THETA], cfg.huber_delta_theta), rev
+    ),
+    joint_d=masked_mean(huber(pred[..., JM_D] - gt[..., JM_D], cfg.huber_delta_d), pri),
   )
   out["joint"] = sum(
     out[k] for k in ("joint_type", "joint_axis", "joint_pivot", "joint_theta", "joint_d")

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 
 from artsplat_jax import geometry as geo
 from artsplat_jax import model as model_lib
+from artsplat_jax.geometry.joints import JM_AXIS, JM_D, JM_PIVOT, JM_THETA, JM_TYPE, JointType
 from artsplat_jax.losses import compute_losses, render_states
 from artsplat_jax.losses._masked import masked_mean
 
@@ -26,17 +27,19 @@ from artsplat_jax.losses._masked import masked_mean
 def joint_metrics(preds, batch):
   """Interpretable per-pixel errors of one example (see module docstring). -> dict of []."""
   jm, gt, fg = preds.joint_map.astype(jnp.float32), batch["joint_map"], batch["mask"]
-  rev = fg & (gt[..., 1] > 0.5)
-  pri = fg & (gt[..., 2] > 0.5)
-  acc = (jnp.argmax(jm[..., 0:3], -1) == jnp.argmax(gt[..., 0:3], -1)).astype(jnp.float32)
+  rev = fg & (gt[..., JM_TYPE][..., JointType.REVOLUTE] > 0.5)
+  pri = fg & (gt[..., JM_TYPE][..., JointType.PRISMATIC] > 0.5)
+  acc = (jnp.argmax(jm[..., JM_TYPE], -1) == jnp.argmax(gt[..., JM_TYPE], -1)).astype(jnp.float32)
   return dict(
     type_acc=masked_mean(acc, fg),
-    axis_err_deg=masked_mean(geo.axis_angle_error_deg(jm[..., 3:6], gt[..., 3:6]), rev | pri),
-    pivot_err=masked_mean(
-      geo.perpendicular_distance(jm[..., 6:9], gt[..., 6:9], gt[..., 3:6]), rev
+    axis_err_deg=masked_mean(
+      geo.axis_angle_error_deg(jm[..., JM_AXIS], gt[..., JM_AXIS]), rev | pri
     ),
-    theta_err_deg=masked_mean(jnp.degrees(jnp.abs(jm[..., 9] - gt[..., 9])), rev),
-    d_err=masked_mean(jnp.abs(jm[..., 10] - gt[..., 10]), pri),
+    pivot_err=masked_mean(
+      geo.perpendicular_distance(jm[..., JM_PIVOT], gt[..., JM_PIVOT], gt[..., JM_AXIS]), rev
+    ),
+    theta_err_deg=masked_mean(jnp.degrees(jnp.abs(jm[..., JM_THETA] - gt[..., JM_THETA])), rev),
+    d_err=masked_mean(jnp.abs(jm[..., JM_D] - gt[..., JM_D]), pri),
     depth_absrel=masked_mean(
       jnp.abs(preds.depth - batch["depth"]) / jnp.maximum(batch["depth"], 1e-6), fg
     ),

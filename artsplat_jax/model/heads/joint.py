@@ -21,6 +21,7 @@ import jax.numpy as jnp
 from flax import nnx
 
 from artsplat_jax.geometry import safe_normalize
+from artsplat_jax.geometry.joints import JM_AXIS, JM_CHANNELS, JM_INVARIANT, JM_VARIANT, width
 from artsplat_jax.model.conv import Conv2d, resize_bilinear_align_corners
 from artsplat_jax.model.heads.dpt import DPTHead, add_pos_embed
 from artsplat_jax.model.layers import Linear, Mlp, ReLU
@@ -52,10 +53,11 @@ class JointHead(DPTHead):
       D = cfg.token_dim
       self.film_inv = nnx.List([Linear(D, 2 * F, zero_init=True, **kw) for _ in range(4)])
       self.film_var = nnx.List([Linear(D, 2 * F, zero_init=True, **kw) for _ in range(4)])
-      self.out_inv = decoder(9)
-      self.out_var = decoder(2)
+      # The invariant channels come first in the joint map, then the variant ones.
+      self.out_inv = decoder(width(JM_INVARIANT))
+      self.out_var = decoder(width(JM_VARIANT))
     else:
-      self.out_single = decoder(11)
+      self.out_single = decoder(JM_CHANNELS)
 
   def _hook(self, points, film, cond):
     def hook(stage, f):
@@ -109,4 +111,6 @@ class JointHead(DPTHead):
       var = self._decode(rn, self._hook(points, self.film_var, c_var), self.out_var, H, W)
       out = jnp.concatenate([inv, var], -1)
     out = out.astype(jnp.float32)
-    return jnp.concatenate([out[..., :3], safe_normalize(out[..., 3:6]), out[..., 6:]], -1)
+    return jnp.concatenate(
+      [out[..., : JM_AXIS.start], safe_normalize(out[..., JM_AXIS]), out[..., JM_AXIS.stop :]], -1
+    )
