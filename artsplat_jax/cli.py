@@ -102,10 +102,15 @@ def _count_outputs(out, owned) -> tuple[int, str]:
   return total, ", ".join(parts)
 
 
-def _post_config(args):
+def _post_config(args, base=None):
+  """PostConfig of a command: `base` (default: PostConfig() with --voxel-size), then every
+  --post KEY=VALUE (`infer.post_options`; unknown keys are a ValueError, i.e. a clean error)."""
+  from artsplat_jax.infer.post_options import parse_settings, post_config
   from artsplat_jax.infer.reconstruction import PostConfig
 
-  return PostConfig(voxel_size=None if args.voxel_size <= 0 else args.voxel_size)
+  if base is None:
+    base = PostConfig(voxel_size=None if args.voxel_size <= 0 else args.voxel_size)
+  return post_config(parse_settings(args.post), base)
 
 
 def _print_parts(recon) -> None:
@@ -145,6 +150,7 @@ def cmd_reconstruct(args) -> int:
   bad = _check_out(args.out, args.overwrite, export.EXPORT_OUTPUTS)
   if bad:
     return _err(bad)
+  post = _post_config(args)
   cfg = predict.read_config(args.checkpoint)
   # The paper runs at 448 (VGGT-1B's pos-embed table is stored for 518); small models at the
   # size they were built for.
@@ -159,7 +165,7 @@ def cmd_reconstruct(args) -> int:
   model = predict.load_model(args.checkpoint)
   steps.update(1)
   recon, _ = predict.reconstruct_images(
-    model, images, _post_config(args), remove_background=not args.keep_background
+    model, images, post, remove_background=not args.keep_background
   )
   steps.update(1)
   if args.overwrite:
@@ -179,11 +185,13 @@ def cmd_reconstruct(args) -> int:
   return 0
 
 
-def _oracle_fn():
+def _oracle_fn(args):
+  """The oracle's reconstruction function: ORACLE_POST (not --voxel-size) with --post applied."""
   from artsplat_jax.infer.oracle import ORACLE_EPS2D, ORACLE_POST, oracle_predictions
   from artsplat_jax.infer.reconstruction import postprocess
 
-  return lambda ex: (postprocess(oracle_predictions(ex), ORACLE_POST), ORACLE_EPS2D)
+  post = _post_config(args, ORACLE_POST)
+  return lambda ex: (postprocess(oracle_predictions(ex), post), ORACLE_EPS2D)
 
 
 def _model_fn(checkpoint, post):
@@ -207,7 +215,7 @@ def cmd_evaluate(args) -> int:
   if not names:
     return _err(f"dataset {args.data} has no objects in split {args.split!r}")
   names = names[: args.limit] if args.limit else names
-  fn = _oracle_fn() if args.oracle else _model_fn(args.checkpoint, _post_config(args))
+  fn = _oracle_fn(args) if args.oracle else _model_fn(args.checkpoint, _post_config(args))
   examples = (load_eval_example(args.data, n, args.split) for n in names)
   cfg = EvalConfig(meshing=args.meshing, geometry=not args.no_geometry)
   res = evaluate_split(examples, fn, cfg, progress=not args.no_progress)
@@ -254,7 +262,7 @@ def cmd_demo(args) -> int:
     return _err(bad)
   post = _post_config(args)
   if args.oracle:
-    fn = _oracle_fn()
+    fn = _oracle_fn(args)
   else:
     try:
       fn = _model_fn(args.checkpoint, post)
@@ -409,6 +417,15 @@ def build_parser() -> argparse.ArgumentParser:
       type=float,
       default=0.003,
       help="merge voxel in normalized units (<= 0: no merge; default 0.003)",
+    )
+    sp.add_argument(
+      "--post",
+      action="append",
+      default=[],
+      metavar="KEY=VALUE",
+      help="a post-processing knob (repeatable; after --voxel-size): voxel_size, min_opacity, "
+      "conf_quantile or parts.<PartConfig field>, e.g. --post parts.min_part_size=10 "
+      "(artsplat_jax/infer/post_options.py; an unknown key lists the known ones)",
     )
     sp.add_argument("--no-progress", action="store_true", help="no progress bars")
     _add_verbosity(sp, argparse.SUPPRESS)

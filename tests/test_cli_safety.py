@@ -157,6 +157,16 @@ def test_inputs_are_checked_before_the_model_loads(tmp_path, capsys, ckpt, no_mo
   assert "multiple of 14" in capsys.readouterr().err
 
 
+def test_post_settings_are_checked_before_the_model_loads(tmp_path, capsys, ckpt, no_model_load):
+  ok = _folder(tmp_path / "ok")
+  base = ["reconstruct", str(ok), "--out", str(tmp_path / "o"), "--checkpoint", str(ckpt)]
+  assert cli.main(base + ["--post", "parts.min_part_size=10", "--post", "voxel=1"]) == 2
+  err = capsys.readouterr().err
+  assert "unknown post-processing key(s) voxel" in err and "parts.min_part_size" in err
+  assert cli.main(["demo", "--out", str(tmp_path / "d"), "--oracle", "--post", "x"]) == 2
+  assert "expected KEY=VALUE" in capsys.readouterr().err
+
+
 def test_nonempty_out_needs_overwrite_which_clears_only_our_outputs(
   tmp_path, capsys, ckpt, no_model_load
 ):
