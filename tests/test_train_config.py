@@ -1,10 +1,12 @@
 """Configs: every experiment file builds a valid ModelConfig; a misspelled key, a missing
 dataset or a bad model override fails fast with a message saying what."""
 
+import dataclasses
 import importlib
 import subprocess
 import sys
 
+import ml_collections
 import pytest
 from train_helpers import ROOT, smoke_config
 
@@ -103,3 +105,24 @@ def test_bad_model_override():
   c.model.preset = "huge"
   with pytest.raises(ValueError, match="huge"):
     loop.model_config(c)
+
+
+def test_every_data_key_reaches_the_pipeline_by_one_mapping():
+  from artsplat_jax.data.pipeline import PipelineConfig
+  from artsplat_jax.train import data as data_lib
+  from configs.common import base_config
+
+  c = base_config().data
+  fields = {f.name for f in dataclasses.fields(PipelineConfig)}
+  for key in c:
+    assert key in data_lib.TRAINER_ONLY or data_lib.CONFIG_TO_PIPELINE.get(key, key) in fields, key
+  assert set(data_lib.CONFIG_TO_PIPELINE.values()) <= fields
+  c.states, c.views, c.num_threads, c.prefetch, c.height, c.downsample = 3, 5, 7, 9, 84, 2
+  p = data_lib.pipeline_config(c, split="val", batch_size=1)
+  assert (p.num_states, p.num_views, p.read_threads, p.prefetch_buffer_size) == (3, 5, 7, 9)
+  assert (p.image_size, p.downsample, p.split, p.batch_size) == (84, 2, "val", 1)
+  assert p.max_parts == c.max_parts and p.num_workers == c.num_workers and p.root == c.root
+  # a data key no side knows is refused instead of silently dropped
+  extra = ml_collections.ConfigDict(dict(c.to_dict(), colour_jitter=0.1))
+  with pytest.raises(ValueError, match="colour_jitter reaches no PipelineConfig field"):
+    data_lib.pipeline_config(extra)

@@ -9,10 +9,49 @@ Each process reads a disjoint shard (objects p, p+P, ...) and batches `batch_siz
 the iterator's state goes into every checkpoint.
 """
 
+import dataclasses
+
 import grain
 import jax
 
 from artsplat_jax.train.synthetic import SyntheticSource
+
+# config.data keys whose PipelineConfig field has another name (the pipeline's own names, the
+# config's kept for the command line: `--config.data.views=...`). Every other key that names a
+# PipelineConfig field is copied as it is.
+CONFIG_TO_PIPELINE = dict(
+  states="num_states",
+  views="num_views",
+  num_threads="read_threads",
+  prefetch="prefetch_buffer_size",
+  height="image_size",  # the on-the-fly source renders square images (width checked below)
+)
+# config.data keys the pipeline does not take: the trainer's own, or set per split / process
+# by `make_iterator` (num_examples / num_val_examples -> num_objects).
+TRAINER_ONLY = ("kind", "width", "num_examples", "num_val_examples")
+
+
+def pipeline_config(cfg, **per_split):
+  """PipelineConfig from the ConfigDict `config.data` by one mapping: each key as itself or
+  renamed by CONFIG_TO_PIPELINE, then `per_split` (split, batch_size, seed, shards, ...) on top.
+  A key that is neither a field nor in TRAINER_ONLY is a ValueError (no knob is dropped)."""
+  from artsplat_jax.data import pipeline
+
+  fields = {f.name for f in dataclasses.fields(pipeline.PipelineConfig)}
+  kw = {}
+  for key, value in cfg.items():
+    name = CONFIG_TO_PIPELINE.get(key, key)
+    if name in fields:
+      kw[name] = value
+    elif key not in TRAINER_ONLY:
+      raise ValueError(
+        f"config.data.{key} reaches no PipelineConfig field: add it there, to "
+        "train.data.CONFIG_TO_PIPELINE or to TRAINER_ONLY"
+      )
+  unknown = sorted(set(per_split) - fields)
+  if unknown:
+    raise ValueError(f"pipeline_config: {unknown} are not PipelineConfig fields")
+  return pipeline.PipelineConfig(**{**kw, **per_split})
 
 
 def _local_batch(cfg, pc):
@@ -30,30 +69,23 @@ def make_iterator(cfg, split: str = "train", *, process_index=None, process_coun
   if cfg.kind in ("store", "procedural"):
     from artsplat_jax.data import pipeline
 
-    pcfg = pipeline.PipelineConfig(
-      root=cfg.root,
+    train = split == "train"
+    pcfg = pipeline_config(
+      cfg,
       split=split,
-      num_states=cfg.states,
-      num_views=cfg.views,
       batch_size=local,
-      seed=cfg.seed if split == "train" else cfg.seed + 1,
-      max_parts=cfg.max_parts,
-      shuffle=split == "train",
+      seed=cfg.seed if train else cfg.seed + 1,
+      shuffle=train,
       shard_index=pi,
       shard_count=pc,
-      num_workers=cfg.num_workers,
-      read_threads=cfg.num_threads,
-      prefetch_buffer_size=cfg.prefetch,
-      image_size=cfg.height,
-      num_objects=cfg.num_examples if split == "train" else cfg.num_val_examples,
+      num_objects=cfg.num_examples if train else cfg.num_val_examples,
       # curricula shape the training stream only: validation measures the real task
       view_curriculum=(
         tuple(cfg.get("view_curriculum"))
-        if split == "train" and cfg.get("view_curriculum") is not None
+        if train and cfg.get("view_curriculum") is not None
         else None
       ),
-      max_joints=cfg.get("max_joints") if split == "train" else None,
-      downsample=cfg.get("downsample", 1),
+      max_joints=cfg.get("max_joints") if train else None,
     )
     if cfg.kind == "procedural" and cfg.height != cfg.width:
       raise ValueError("data.kind='procedural' renders square images: set height == width")
