@@ -11,6 +11,7 @@ from artsplat_jax import geometry
 from artsplat_jax.data import render
 from artsplat_jax.data.assets import load_object
 from artsplat_jax.data.procedural import CATEGORIES, MAX_JOINTS, generate_object
+from artsplat_jax.geometry import JointType
 
 _articulate = jax.jit(geometry.articulate)
 
@@ -57,7 +58,7 @@ def test_gt_joint_moves_part_from_a_to_b(category, tmp_path):
       pa = (ma[k].vertices - center) * scale
       pb = (mb[k].vertices - center) * scale
       piv = (j.pivot - center) * scale
-      delta = (vb[k - 1] - va[k - 1]) * (scale if j.type == 2 else 1.0)
+      delta = (vb[k - 1] - va[k - 1]) * (scale if j.type == JointType.PRISMATIC else 1.0)
       moved = _articulate_padded(pa, j.type, j.axis, piv, delta)
       err = np.abs(moved - pb).max()
       assert err < 1e-5 * render.EXTENT, (category, seed, k, err)
@@ -84,7 +85,7 @@ def test_covers_revolute_prismatic_multi_joint_and_hinge_sides(tmp_path):
       obj = load_object(generate_object(cat, seed, tmp_path / f"{cat}{seed}"), load_meshes=False)
       types |= {j.type for j in obj.joints}
       counts.append(len(obj.joints))
-      axes |= {tuple(np.round(j.axis, 3)) for j in obj.joints if j.type == 1}
+      axes |= {tuple(np.round(j.axis, 3)) for j in obj.joints if j.type == JointType.REVOLUTE}
   assert types == {1, 2}
   assert max(counts) >= 6 and min(counts) == 1
   # hinges about +-z (left/right) and +-x (top/bottom / lids) all occur

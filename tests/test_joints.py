@@ -44,6 +44,15 @@ def test_channel_slices_tile_the_joint_map_in_order():
   parts = [J.JM_TYPE, J.JM_AXIS, J.JM_PIVOT, J.JM_THETA, J.JM_D]
   flat = [c for sl in parts for c in _channels(sl)]
   assert flat == list(range(J.JM_CHANNELS))  # no gap, no overlap, documented order
+  # ... and the documented numbers (docs/INTERFACES.md; stored datasets and checkpoints use them)
+  assert (J.JM_TYPE, J.JM_AXIS, J.JM_PIVOT, J.JM_THETA, J.JM_D, J.JM_CHANNELS) == (
+    slice(0, 3),
+    slice(3, 6),
+    slice(6, 9),
+    9,
+    10,
+    11,
+  )
   # One type channel per joint type, at JM_TYPE.start + code.
   assert J.width(J.JM_TYPE) == len(J.JointType)
   # Invariant channels then variant channels, together the whole map.
