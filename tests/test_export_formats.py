@@ -4,11 +4,11 @@ import json
 
 import numpy as np
 import pytest
-from _infer_helpers import synthetic_preds
+from helpers.infer import synthetic_preds
 from plyfile import PlyData
 
 from artsplat_jax.infer import export
-from artsplat_jax.infer.articulate import articulate_to
+from artsplat_jax.infer.articulate_recon import articulate_to
 from artsplat_jax.infer.reconstruction import PostConfig, postprocess
 from artsplat_jax.infer.rendering import render_gaussians
 

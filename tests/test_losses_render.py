@@ -17,9 +17,9 @@ from artsplat_jax.geometry.joints import (
   MOVING_TYPES,
   JointType,
 )
+from artsplat_jax.geometry.parts import gaussians_to_state, part_joints
 from artsplat_jax.losses.render import render_loss
 from artsplat_jax.model import Gaussians
-from artsplat_jax.train.articulate import gaussians_to_state, part_joints
 
 S, V, H, W, K = 2, 1, 14, 14, 4
 

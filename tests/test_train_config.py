@@ -8,7 +8,7 @@ import sys
 
 import ml_collections
 import pytest
-from train_helpers import ROOT, smoke_config
+from helpers.train import ROOT, smoke_config
 
 from artsplat_jax.train import loop
 

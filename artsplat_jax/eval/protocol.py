@@ -31,7 +31,7 @@ from artsplat_jax.eval.metrics import chamfer, psnr, psnr_masked, ssim
 from artsplat_jax.eval.visibility import seen_mask
 from artsplat_jax.geometry.joints import MOVING_TYPES, JointType
 from artsplat_jax.geometry.surfaces import density_mesh
-from artsplat_jax.infer.articulate import articulate_to
+from artsplat_jax.infer.articulate_recon import articulate_to
 from artsplat_jax.infer.reconstruction import Reconstruction
 from artsplat_jax.infer.rendering import render_gaussians
 from artsplat_jax.splat import EPS2D
@@ -122,7 +122,7 @@ def evaluate_reconstruction(
   """Metrics of one reconstruction against its eval example (see module docstring).
 
   gt_meshes: state -> list[trimesh] per GT link in the canonical frame (default:
-    `data.pipeline.gt_part_meshes` when the example names its object folder).
+    `data.example.gt_part_meshes` when the example names its object folder).
   """
   rng = np.random.default_rng(cfg.seed)
   gts = gt_joints(example)
@@ -150,7 +150,7 @@ def evaluate_reconstruction(
   ps, ss, pseen = [], [], []
   cd = {"cd_s": [], "cd_m": [], "cd_w": []}
   if gt_meshes is None and cfg.geometry and "object_dir" in example:
-    from artsplat_jax.data.pipeline import gt_part_meshes
+    from artsplat_jax.data.example import gt_part_meshes
 
     def gt_meshes(s):
       return gt_part_meshes(example, s)

@@ -29,9 +29,10 @@ Adding a joint type (e.g. a screw joint):
   4. `URDF_TYPES`: the URDF joint types that load as it (`data.assets` reads URDFs through it;
      the URDF exporter writes `JOINT_INFO[t].urdf`).
   5. The places that treat types by algorithm rather than through the table: part discovery's
-     clustering features and part fit (`infer/parts.py`: `joint_features`, `_fit_part`,
-     `_closed_positions`), the evaluation's error per type (`eval/matching.py`), and the losses'
-     per-type terms (`losses/joint.py`: θ / d Huber terms).
+     clustering features and part fit (`infer/parts/`: `clustering.joint_features`,
+     `fitting.fit_joint`, `fitting.same_joint`, `fitting.closed_positions`), the evaluation's
+     error per type (`eval/matching.py`), the losses' per-type terms (`losses/joint.py`: θ / d
+     Huber terms) and validation metrics (`train/evaluate.py`).
   `tests/test_joints.py` fails while a type lacks a row or the channel slices do not tile the
   joint map.
 """
