@@ -14,7 +14,8 @@ import warnings
 import numpy as np
 from sklearn.cluster import HDBSCAN
 
-from artsplat_jax.infer.parts.datatypes import PRISMATIC, REVOLUTE, PartConfig
+from artsplat_jax.geometry.joints import JM_AXIS, JM_PIVOT, JointType
+from artsplat_jax.infer.parts.datatypes import PartConfig
 
 __all__ = ["joint_features", "cluster", "assign"]
 
@@ -26,10 +27,10 @@ def joint_features(joint_map: np.ndarray, joint_type: int) -> np.ndarray:
     joint_map: [.., 11] joint-map channels (canonical normalized frame).
     joint_type: 1 or 2.
   """
-  a = joint_map[..., 3:6]
-  if joint_type == REVOLUTE:
-    return np.concatenate([a, np.cross(a, joint_map[..., 6:9])], -1)
-  if joint_type == PRISMATIC:
+  a = joint_map[..., JM_AXIS]
+  if joint_type == JointType.REVOLUTE:
+    return np.concatenate([a, np.cross(a, joint_map[..., JM_PIVOT])], -1)
+  if joint_type == JointType.PRISMATIC:
     return a
   raise ValueError(f"joint_features: joint_type must be 1 or 2, got {joint_type}")
 

@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from artsplat_jax.geometry.joints import JM_CHANNELS, JM_TYPE, MOVING_TYPES
 from artsplat_jax.infer.parts.clustering import assign, cluster, joint_features
 from artsplat_jax.infer.parts.coincident import merge_coincident_parts
 from artsplat_jax.infer.parts.confidence import make_part
 from artsplat_jax.infer.parts.datatypes import (
-  PRISMATIC,
-  REVOLUTE,
   Part,
   PartConfig,
   PartSegmentation,
@@ -50,8 +49,8 @@ def discover_parts(
   """
   joint_map = np.asarray(joint_map, np.float64)
   state = np.asarray(state, np.int64)
-  if joint_map.ndim != 2 or joint_map.shape[1] != 11:
-    raise ValueError(f"discover_parts: joint_map must be [M, 11], got {joint_map.shape}")
+  if joint_map.ndim != 2 or joint_map.shape[1] != JM_CHANNELS:
+    raise ValueError(f"discover_parts: joint_map must be [M, {JM_CHANNELS}], got {joint_map.shape}")
   m = joint_map.shape[0]
   if state.shape != (m,):
     raise ValueError(f"discover_parts: state must be [M={m}], got {state.shape}")
@@ -67,11 +66,11 @@ def discover_parts(
   w = np.where(w > 0, w, 1e-6)  # a zero-opacity part still gets defined means
 
   rng = np.random.default_rng(config.seed)
-  jtype = joint_map[:, 0:3].argmax(-1)
+  jtype = joint_map[:, JM_TYPE].argmax(-1)
   labels = np.zeros(m, np.int32)
   parts: list[Part] = []
   min_size = max(config.min_part_size, int(config.min_part_fraction * m))
-  for t in (REVOLUTE, PRISMATIC):
+  for t in MOVING_TYPES:
     idx = np.flatnonzero(jtype == t)
     if idx.size < min_size:
       continue

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from artsplat_jax.infer.parts.datatypes import REVOLUTE
+from artsplat_jax.geometry.joints import JointType, joint_info
 from artsplat_jax.infer.parts.fitting import closed_positions, fit_joint
 
 __all__ = ["split_by_motion"]
@@ -41,8 +41,8 @@ def split_by_motion(mem, jm, st, pos, jtype, num_states, cfg, min_size, rng):
   from scipy.sparse.csgraph import connected_components
   from scipy.spatial import cKDTree
 
-  chan = 9 if jtype == REVOLUTE else 10
-  gap = cfg.split_gap_rad if jtype == REVOLUTE else cfg.split_gap
+  chan = joint_info(jtype).value_channel
+  gap = cfg.split_gap_rad if jtype == JointType.REVOLUTE else cfg.split_gap
   w = np.ones(mem.size)
   fit = fit_joint(jm[mem], w, st[mem], jtype, num_states)
   closed = closed_positions(pos[mem], jm[mem], jtype, fit.axis, fit.pivot)
