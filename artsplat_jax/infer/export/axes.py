@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from artsplat_jax.geometry.joints import joint_info
 from artsplat_jax.infer.export.animation import to_uint8
 from artsplat_jax.infer.reconstruction import Reconstruction
 
@@ -32,7 +33,7 @@ def axis_segment(recon: Reconstruction, part, state: int):
   pts = recon.means[sel]
   c = pts.mean(0)
   a = np.asarray(part.axis, float)
-  if part.joint_type == 1:
+  if joint_info(part.joint_type).has_pivot:
     c = part.pivot + ((c - part.pivot) @ a) * a
   half = max(float(np.ptp(pts @ a)) * 0.6, 0.05)
   return np.stack([c - half * a, c + half * a])
@@ -64,7 +65,7 @@ def write_axis_overlays(out_dir, recon: Reconstruction, images) -> list:
         uv = (pc[:, :2] / pc[:, 2:]) * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]] - 0.5
         col = _PART_COLORS[(p.index - 1) % len(_PART_COLORS)]
         draw.line([tuple(uv[0]), tuple(uv[1])], fill=col, width=3)
-        draw.text(tuple(uv[1] + 3), f"{p.index}{'R' if p.joint_type == 1 else 'P'}", fill=col)
+        draw.text(tuple(uv[1] + 3), f"{p.index}{joint_info(p.joint_type).symbol}", fill=col)
       path = out_dir / f"axes_s{s}_v{v}.png"
       im.save(path)
       paths.append(path)

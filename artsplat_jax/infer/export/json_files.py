@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from artsplat_jax import io_json
+from artsplat_jax.geometry.joints import joint_info
 from artsplat_jax.infer.export.motion import motion_note
 from artsplat_jax.infer.reconstruction import Reconstruction
 
@@ -36,9 +37,9 @@ def joints_dict(recon: Reconstruction, rbar: float | None = None) -> dict:
         index=p.index,
         type=p.type_name,
         axis=_floats(p.axis),
-        pivot=_floats(p.pivot) if p.joint_type == 1 else None,
+        pivot=_floats(p.pivot) if joint_info(p.joint_type).has_pivot else None,
         values=_floats(p.values),
-        value_unit="rad" if p.joint_type == 1 else "normalized",
+        value_unit=joint_info(p.joint_type).unit,
         num_gaussians=p.support,
         confidence=float(p.confidence),
         warning=p.warning,

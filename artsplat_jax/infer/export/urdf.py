@@ -8,6 +8,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from artsplat_jax.geometry.joints import JointType, joint_info
 from artsplat_jax.infer.articulate_recon import articulate_to
 from artsplat_jax.infer.export.motion import joint_limits
 from artsplat_jax.infer.reconstruction import Reconstruction
@@ -146,7 +147,7 @@ def write_urdf(
   for p in recon.parts:
     a = R @ np.asarray(p.axis, np.float64)
     axes.append(a / np.linalg.norm(a))
-    origins.append(to_u(p.pivot) if p.joint_type == 1 else np.zeros(3))
+    origins.append(to_u(p.pivot) if joint_info(p.joint_type).has_pivot else np.zeros(3))
 
   def link(k, lname):
     o = origins[k]
@@ -212,12 +213,11 @@ def write_urdf(
     xml.append(lx)
     lo, hi = joint_limits(p)
     a = axes[k]
-    if p.joint_type == 1:
-      jt = "revolute"
+    jt = joint_info(p.joint_type).urdf
+    if p.joint_type == JointType.REVOLUTE:
       r = com - (com @ a) * a  # COM offset from the hinge line
       eff = float(a @ inertia @ a + mass * (r @ r))
     else:
-      jt = "prismatic"
       lo, hi = lo * scale, hi * scale
       eff = mass
     damping = eff / URDF_DAMPING_TIME

@@ -12,7 +12,7 @@ Modules (each step its own): `datatypes` (PartConfig, Part, PartSegmentation, th
 diagnostics), `coincident` (final merge of coincident parts), `discover` (`discover_parts`,
 the pipeline). This package re-exports the public names.
 
-Joint-map channel layout (docs/INTERFACES.md): 0-2 type logits, 3-5 unit axis, 6-8 pivot,
+Joint-map channel layout (`geometry.joints`, docs/INTERFACES.md): 0-2 type logits, 3-5 unit axis, 6-8 pivot,
 9 theta (rad), 10 d (normalized units); theta/d are absolute from the closed configuration.
 Axis signs are used as predicted (the training target fixes a sign per joint, and theta's sign is
 tied to it), so a and -a are different features here.

@@ -7,8 +7,9 @@ import dataclasses
 
 import numpy as np
 
+from artsplat_jax.geometry.joints import JointType
 from artsplat_jax.infer.parts.confidence import make_part
-from artsplat_jax.infer.parts.datatypes import REVOLUTE, Part, PartConfig
+from artsplat_jax.infer.parts.datatypes import Part, PartConfig
 
 __all__ = ["merge_coincident_parts"]
 
@@ -20,11 +21,11 @@ def _coincide(a: Part, b: Part, cfg: PartConfig) -> bool:
   cos = float(np.clip(np.dot(a.axis, b.axis), -1.0, 1.0))
   if np.degrees(np.arccos(cos)) > cfg.coincident_angle_deg:
     return False
-  if a.joint_type == REVOLUTE:
+  if a.joint_type == JointType.REVOLUTE:
     d = np.asarray(b.pivot, np.float64) - np.asarray(a.pivot, np.float64)
     if np.linalg.norm(d - (d @ a.axis) * np.asarray(a.axis)) > cfg.coincident_pivot:
       return False
-  tol = cfg.coincident_value_rad if a.joint_type == REVOLUTE else cfg.coincident_value
+  tol = cfg.coincident_value_rad if a.joint_type == JointType.REVOLUTE else cfg.coincident_value
   va, vb = np.asarray(a.values, np.float64), np.asarray(b.values, np.float64)
   both = np.isfinite(va) & np.isfinite(vb)
   if both.any():

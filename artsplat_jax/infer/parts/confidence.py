@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from artsplat_jax.infer.parts.datatypes import REVOLUTE, TYPE_NAMES, Part, PartConfig
+from artsplat_jax.geometry.joints import JointType, joint_info
+from artsplat_jax.infer.parts.datatypes import Part, PartConfig
 from artsplat_jax.infer.parts.fitting import fit_joint
 
 __all__ = ["AXIS_SPREAD_SCALE_DEG", "PIVOT_SPREAD_SCALE", "make_part"]
@@ -34,7 +35,7 @@ def make_part(index, t, mem, prob, joint_map, w, state, num_states, m, cfg: Part
   fit = fit_joint(joint_map[mem], w[mem], state[mem], t, num_states)
   seen = fit.values[np.isfinite(fit.values)]
   motion = float(seen.max() - seen.min()) if seen.size >= 2 else 0.0
-  if t == REVOLUTE:
+  if t == JointType.REVOLUTE:
     small = cfg.small_rotation_deg
     motion_obs = float(np.degrees(motion))
     unit = "deg"
@@ -44,18 +45,20 @@ def make_part(index, t, mem, prob, joint_map, w, state, num_states, m, cfg: Part
     unit = "normalized units"
   motion_term = float(min(1.0, motion_obs / small))
   axis_term = float(np.exp(-fit.axis_spread / AXIS_SPREAD_SCALE_DEG))
-  pivot_term = float(np.exp(-fit.pivot_spread / PIVOT_SPREAD_SCALE)) if t == REVOLUTE else 1.0
+  pivot_term = (
+    float(np.exp(-fit.pivot_spread / PIVOT_SPREAD_SCALE)) if t == JointType.REVOLUTE else 1.0
+  )
   support_term = float(np.clip(prob, 0.0, 1.0))
   confidence = support_term * axis_term * pivot_term * motion_term
   warning = None
   if seen.size < 2:
     warning = (
-      f"part {index} ({TYPE_NAMES[t]}) was observed in fewer than 2 states: its "
+      f"part {index} ({joint_info(t).name}) was observed in fewer than 2 states: its "
       "motion between states is unknown"
     )
   elif motion_obs < small:
     warning = (
-      f"part {index} ({TYPE_NAMES[t]}) moved only {motion_obs:.3g} {unit} between "
+      f"part {index} ({joint_info(t).name}) moved only {motion_obs:.3g} {unit} between "
       f"the observed states (< {small:g}): the axis is poorly constrained by the "
       "observations; distrust this joint"
     )

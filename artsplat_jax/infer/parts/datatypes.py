@@ -1,5 +1,6 @@
 """The data of part discovery: its knobs (`PartConfig`), one discovered `Part`, the result
-(`PartSegmentation`), and the joint-type codes and coincidence thresholds they use."""
+(`PartSegmentation`), and the coincidence thresholds they use (joint types:
+`geometry.joints`)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import dataclasses
 
 import numpy as np
 
-STATIC, REVOLUTE, PRISMATIC = 0, 1, 2
+from artsplat_jax.geometry.joints import joint_info
 
 # Two discovered parts whose joints coincide are one part that clustering or the motion split
 # cut in two (seen with the tiny model: one drawer came out as a state-A part and a state-B
@@ -19,7 +20,6 @@ COINCIDENT_AXIS_DEG = 1.0
 COINCIDENT_PIVOT = 0.005
 COINCIDENT_VALUE_RAD = np.radians(1.0)
 COINCIDENT_VALUE = 0.005
-TYPE_NAMES = {REVOLUTE: "revolute", PRISMATIC: "prismatic"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,7 +91,7 @@ class Part:
 
   @property
   def type_name(self) -> str:
-    return TYPE_NAMES[self.joint_type]
+    return joint_info(self.joint_type).name
 
 
 @dataclasses.dataclass

@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from artsplat_jax.geometry.joints import JM_CHANNELS, JM_TYPE, MOVING_TYPES
 from artsplat_jax.infer.parts.clustering import assign, cluster, joint_features
 from artsplat_jax.infer.parts.coincident import merge_coincident_parts
 from artsplat_jax.infer.parts.confidence import make_part
 from artsplat_jax.infer.parts.datatypes import (
-  PRISMATIC,
-  REVOLUTE,
   Part,
   PartConfig,
   PartSegmentation,
@@ -51,11 +50,11 @@ def discover_parts(
   joint_map, state, w, positions = _check_inputs(joint_map, state, num_states, weights, positions)
   m = joint_map.shape[0]
   rng = np.random.default_rng(config.seed)  # one stream: clustering, then splitting, per type
-  jtype = joint_map[:, 0:3].argmax(-1)
+  jtype = joint_map[:, JM_TYPE].argmax(-1)
   labels = np.zeros(m, np.int32)
   parts: list[Part] = []
   min_size = max(config.min_part_size, int(config.min_part_fraction * m))
-  for t in (REVOLUTE, PRISMATIC):
+  for t in MOVING_TYPES:
     idx = np.flatnonzero(jtype == t)
     if idx.size < min_size:
       continue
@@ -85,12 +84,12 @@ def discover_parts(
 
 
 def _check_inputs(joint_map, state, num_states, weights, positions):
-  """Validated float64 / int64 inputs -> (joint_map [M, 11], state [M], w [M] > 0, positions
+  """Validated float64 / int64 inputs -> (joint_map [M, JM_CHANNELS], state [M], w [M] > 0, positions
   [M, 3] | None); zero weights become 1e-6, so a zero-opacity part still gets defined means."""
   joint_map = np.asarray(joint_map, np.float64)
   state = np.asarray(state, np.int64)
-  if joint_map.ndim != 2 or joint_map.shape[1] != 11:
-    raise ValueError(f"discover_parts: joint_map must be [M, 11], got {joint_map.shape}")
+  if joint_map.ndim != 2 or joint_map.shape[1] != JM_CHANNELS:
+    raise ValueError(f"discover_parts: joint_map must be [M, {JM_CHANNELS}], got {joint_map.shape}")
   m = joint_map.shape[0]
   if state.shape != (m,):
     raise ValueError(f"discover_parts: state must be [M={m}], got {state.shape}")

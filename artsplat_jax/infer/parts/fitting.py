@@ -11,7 +11,8 @@ import dataclasses
 
 import numpy as np
 
-from artsplat_jax.infer.parts.datatypes import PRISMATIC, REVOLUTE, PartConfig
+from artsplat_jax.geometry.joints import JM_AXIS, JM_D, JM_PIVOT, JM_THETA, JointType, joint_info
+from artsplat_jax.infer.parts.datatypes import PartConfig
 
 __all__ = ["JointFit", "fit_joint", "same_joint", "closed_positions", "unit_rows"]
 
@@ -60,21 +61,20 @@ def fit_joint(jm, w, st, jtype, num_states) -> JointFit:
   jm [N, 11] their joint-map rows; w [N] > 0 weights; st [N] birth states; jtype 1 | 2;
   num_states S.
   """
-  axes = unit_rows(jm[:, 3:6])
+  axes = unit_rows(jm[:, JM_AXIS])
   axis = _mean_axis(axes, w)
   cosang = np.clip(axes @ axis, -1.0, 1.0)
   axis_spread = float(np.degrees(np.average(np.arccos(cosang), weights=w)))
-  if jtype == REVOLUTE:
-    piv = np.average(jm[:, 6:9], axis=0, weights=w)
+  if jtype == JointType.REVOLUTE:
+    piv = np.average(jm[:, JM_PIVOT], axis=0, weights=w)
     pivot = piv - (piv @ axis) * axis  # closest point of the line to the origin
-    off = jm[:, 6:9] - pivot
+    off = jm[:, JM_PIVOT] - pivot
     perp = off - (off @ axis)[:, None] * axis
     pivot_spread = float(np.average(np.linalg.norm(perp, axis=-1), weights=w))
-    chan = 9
   else:
     pivot = np.zeros(3)
     pivot_spread = 0.0
-    chan = 10
+  chan = joint_info(jtype).value_channel
   # theta_bar / d_bar per state: the paper averages; we take the weighted median, which
   # equals the mean for clean parts but ignores the few Gaussians a neighbouring part lends
   # a cluster at its border (merged boundary voxels, assignment noise).
@@ -92,7 +92,7 @@ def same_joint(a, b, jtype, cfg: PartConfig) -> bool:
   cos = float(np.clip(a[0] @ b[0], -1, 1))
   if np.degrees(np.arccos(cos)) > cfg.merge_angle_deg:
     return False
-  if jtype == PRISMATIC:
+  if jtype == JointType.PRISMATIC:
     return True
   d = b[1] - a[1]
   perp = d - (d @ a[0]) * a[0]
@@ -102,9 +102,9 @@ def same_joint(a, b, jtype, cfg: PartConfig) -> bool:
 def closed_positions(pos, jm, jtype, axis, pivot):
   """Positions [N, 3] moved to the closed configuration (value 0) with the part-level joint
   (axis, pivot) and each Gaussian's own predicted value (jm [N, 11])."""
-  if jtype == PRISMATIC:
-    return pos - jm[:, 10:11] * axis
-  ang = -jm[:, 9]
+  if jtype == JointType.PRISMATIC:
+    return pos - jm[:, JM_D, None] * axis
+  ang = -jm[:, JM_THETA]
   k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
   r = pos - pivot
   kr, kkr = r @ k.T, r @ (k @ k).T
