@@ -60,6 +60,7 @@ def test_batch_contract(root):
     part=(B, S, V, H, W),
     points=(B, S, V, H, W, 3),
     extrinsics=(B, S, V, 3, 4),
+    object_extrinsics=(B, S, V, 3, 4),
     intrinsics=(B, S, V, 3, 3),
     joint_map=(B, S, V, H, W, 11),
     joint_type=(B, 8),
