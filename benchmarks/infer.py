@@ -57,19 +57,22 @@ def load_eval_example_ok(root) -> bool:
 
 
 def bench_postprocess(size: int, repeats: int, cache: Path) -> dict:
+  import jax
+
   from artsplat_jax.infer.oracle import oracle_predictions
   from artsplat_jax.infer.predict import raw_activation
   from artsplat_jax.infer.reconstruction import PostConfig, postprocess
 
   ex = _eval_example(size, cache)
   pred = oracle_predictions(ex)
-  g = pred["gaussians"] = {k: np.array(v) for k, v in pred["gaussians"].items()}
+  # writable copies (the background's means are overwritten below)
+  g = pred["gaussians"] = jax.tree.map(np.array, pred["gaussians"])
   mask = pred.pop("valid")
   pred["joint_map"] = np.array(pred["joint_map"])
   rng = np.random.default_rng(0)
   bg = ~mask
   far = rng.normal(size=(int(bg.sum()), 3)).astype(np.float32)
-  g["means"][bg] = 3.0 * far / np.linalg.norm(far, axis=-1, keepdims=True)
+  g.means[bg] = 3.0 * far / np.linalg.norm(far, axis=-1, keepdims=True)
   jm = pred["joint_map"]
   jm[bg] = 0.0
   jm[bg, 0] = 1.0  # background predicted static

@@ -35,6 +35,8 @@ def _rot_err_deg(Ra, Rb):
 
 
 def diagnose_object(model, ex):
+  import jax
+
   from artsplat_jax.data.example import world_points
   from artsplat_jax.eval.metrics import psnr
   from artsplat_jax.geometry import camera_centers
@@ -72,16 +74,9 @@ def diagnose_object(model, ex):
   for key, m in means.items():
     vals = []
     for s in range(S):
-      gs = dict(
-        means=m[s].reshape(-1, 3),
-        quats=np.asarray(g.quats[s]).reshape(-1, 4),
-        scales=np.asarray(g.scales[s]).reshape(-1, 3),
-        opacities=np.asarray(g.opacities[s]).reshape(-1),
-        sh=np.asarray(g.sh[s]).reshape(V * H * W, -1, 3),
-      )
+      gs = jax.tree.map(np.asarray, g.take(s).replace(means=m[s])).flatten()
       if key == "gt_geo":  # GT points exist on the foreground only
-        keep = ex["mask"][s].reshape(-1)
-        gs = {k: v[keep] for k, v in gs.items()}
+        gs = gs.take(ex["mask"][s].reshape(-1))
       r = render_gaussians(gs, ex["target_extrinsics"][s], ex["target_intrinsics"][s], H, W)
       vals += psnr(r["color"], ex["target_images"][s]).tolist()
     out[f"psnr_{key}"] = float(np.mean(vals))

@@ -129,7 +129,7 @@ def test_oracle_recovers_the_joints_of_a_multi_part_object(tmp_path):
   m = match_parts(
     [JointSpec(p.joint_type, p.axis, p.pivot, p.values) for p in recon.parts], [j for _, j in gts]
   )
-  moved = articulate_to(recon, 0.0)["means"]
+  moved = articulate_to(recon, 0.0).means
   for i, j in m.pairs:
     k, spec = gts[j]
     sel = (recon.part == i + 1) & (recon.state == 1)

@@ -7,6 +7,7 @@ import pytest
 from helpers.infer import synthetic_preds
 from plyfile import PlyData
 
+from artsplat_jax.geometry import GAUSSIAN_FIELDS
 from artsplat_jax.infer import export
 from artsplat_jax.infer.articulate_recon import articulate_to
 from artsplat_jax.infer.reconstruction import PostConfig, postprocess
@@ -45,22 +46,22 @@ def test_ply_has_inria_layout(recon, tmp_path):
     "rot_2",
     "rot_3",
   ]
-  assert "part" not in export.read_ply(path)
+  assert export.read_ply(path).part is None
   i = 7
   np.testing.assert_allclose(
-    v["opacity"][i], np.log(g["opacities"][i] / (1 - g["opacities"][i])), rtol=1e-4
+    v["opacity"][i], np.log(g.opacities[i] / (1 - g.opacities[i])), rtol=1e-4
   )
-  np.testing.assert_allclose(v["scale_1"][i], np.log(g["scales"][i, 1]), rtol=1e-5)
-  np.testing.assert_allclose(v["rot_0"][i], g["quats"][i, 0], atol=1e-6)  # w first
-  np.testing.assert_allclose(v["f_rest_16"][i], g["sh"][i, 2, 1], atol=1e-7)  # channel-major
+  np.testing.assert_allclose(v["scale_1"][i], np.log(g.scales[i, 1]), rtol=1e-5)
+  np.testing.assert_allclose(v["rot_0"][i], g.quats[i, 0], atol=1e-6)  # w first
+  np.testing.assert_allclose(v["f_rest_16"][i], g.sh[i, 2, 1], atol=1e-7)  # channel-major
 
 
 def test_ply_round_trip_renders_the_same_image(recon, tmp_path):
   g = articulate_to(recon, 1.0)
-  g["sh"] = g["sh"][:, :16]  # the PLY keeps degree 3
+  g = g.replace(sh=g.sh[:, :16])  # the PLY keeps degree 3
   back = export.read_ply(export.write_ply(tmp_path / "g.ply", g))
-  for k in g:
-    np.testing.assert_allclose(back[k], g[k], rtol=1e-5, atol=1e-6, err_msg=k)
+  for k in GAUSSIAN_FIELDS:
+    np.testing.assert_allclose(getattr(back, k), getattr(g, k), rtol=1e-5, atol=1e-6, err_msg=k)
   ext = np.array([np.eye(3, 4), np.eye(3, 4)], np.float32)
   ext[1, 0, 3] = 0.1
   K = np.tile(np.array([[100, 0, 32], [0, 100, 32], [0, 0, 1]], np.float32), (2, 1, 1))
@@ -127,7 +128,7 @@ def test_orbit_cameras_look_at_the_object_upright(recon):
 
 
 def test_ply_carries_part_labels_after_the_inria_fields(recon, tmp_path):
-  g = dict(articulate_to(recon, 0.0), part=recon.part)
+  g = articulate_to(recon, 0.0).replace(part=recon.part)
   path = export.write_ply(tmp_path / "g.ply", g)
   v = PlyData.read(str(path))["vertex"]
   names = [p.name for p in v.properties]
@@ -139,5 +140,5 @@ def test_ply_carries_part_labels_after_the_inria_fields(recon, tmp_path):
   ]
   assert names[62:] == ["part"] and v["part"].dtype == np.float32
   back = export.read_ply(path)
-  np.testing.assert_array_equal(back["part"], recon.part)
-  assert set(np.unique(back["part"])) == {0, 1, 2}
+  np.testing.assert_array_equal(back.part, recon.part)
+  assert set(np.unique(back.part)) == {0, 1, 2}

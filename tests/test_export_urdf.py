@@ -38,12 +38,12 @@ def _expected_world_vertices(rec, part, q, closed_mesh):
   r.sh = np.zeros((n, 1, 3), np.float32)
   r.state = np.zeros(n, np.int32)
   r.part = np.full(n, part.index, np.int32)
-  return articulate_to(r, {part.index: q})["means"]
+  return articulate_to(r, {part.index: q}).means
 
 
 def test_meshes_cover_the_parts(urdf):
   rec, meshes, _, _ = urdf
-  closed = articulate_to(rec, export.closed_target(rec))["means"]
+  closed = articulate_to(rec, export.closed_target(rec)).means
   for k, mesh in enumerate(meshes):
     assert len(mesh.faces) > 0
     pts = closed[rec.part == k]

@@ -51,8 +51,8 @@ def test_every_state_moves_to_state_a_and_b(recon):
         for i in range(label.size)
       ]
     )
-    np.testing.assert_allclose(out["means"], exp, atol=2e-5)
-    q = out["quats"]
+    np.testing.assert_allclose(out.means, exp, atol=2e-5)
+    q = out.quats
     np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1.0, atol=1e-5)
 
 
@@ -65,7 +65,7 @@ def test_absolute_targets_interpolation_and_extrapolation(recon):
   out = articulate_to(recon, {rev.index: 0.0})
   door = recon.part == rev.index
   # Closed door lies in the base plate's plane z = 2.
-  np.testing.assert_allclose(out["means"][door, 2], 2.0, atol=1e-5)
+  np.testing.assert_allclose(out.means[door, 2], 2.0, atol=1e-5)
   with pytest.raises(ValueError, match="parts"):
     articulate_to(recon, [0.1])
   with pytest.raises(ValueError, match="part 9"):
@@ -78,7 +78,7 @@ def test_static_reconstruction_is_unchanged():
   rec = postprocess(preds, PostConfig(voxel_size=None))
   assert rec.parts == [] and "static" in rec.message
   out = articulate_to(rec, 0.5)
-  np.testing.assert_allclose(out["means"], rec.means)
+  np.testing.assert_allclose(out.means, rec.means)
 
 
 def test_voxel_merge_keeps_states_apart():

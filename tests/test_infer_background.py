@@ -68,13 +68,13 @@ def _with_backdrop(example):
   """Oracle predictions where the backdrop pixels also get Gaussians on a wall behind the
   object (what a model predicts for them) and no `valid` mask."""
   preds = oracle_predictions(example)
-  g = dict(preds["gaussians"])
+  g = preds["gaussians"]
   mask = np.asarray(example["mask"])
   s_, v_, h_, w_ = mask.shape
   K = example["intrinsics"]
   ext = example["extrinsics"]
   j, i = np.meshgrid(np.arange(w_) + 0.5, np.arange(h_) + 0.5)
-  means = g["means"].copy()
+  means = g.means.copy()
   for s in range(s_):
     for v in range(v_):
       d = 1.5 * np.max(example["depth"][s, v])  # a wall behind the object
@@ -89,10 +89,11 @@ def _with_backdrop(example):
       R, t = ext[s, v, :, :3], ext[s, v, :, 3]
       wall = (pc - t) @ R  # camera -> canonical
       means[s, v][~mask[s, v]] = wall[~mask[s, v]]
-  g["means"] = means.astype(np.float32)
-  g["opacities"] = np.ones_like(g["opacities"])
-  g["scales"] = np.where(mask[..., None], g["scales"], 0.01).astype(np.float32)
-  preds["gaussians"] = g
+  preds["gaussians"] = g.replace(
+    means=means.astype(np.float32),
+    opacities=np.ones_like(g.opacities),
+    scales=np.where(mask[..., None], g.scales, 0.01).astype(np.float32),
+  )
   del preds["valid"]
   return preds
 
@@ -114,8 +115,8 @@ def test_exported_plys_and_meshes_hold_only_the_object(example, tmp_path):
   written = export.export_all(tmp_path, rec, gifs=False)
   for s in range(rec.num_states):
     g = export.read_ply(written[f"ply_state{s}"])
-    assert g["means"].shape[0] == rec.num_gaussians
-    assert inside(g["means"]).mean() > 0.999
+    assert g.means.shape[0] == rec.num_gaussians
+    assert inside(g.means).mean() > 0.999
   # The URDF's link meshes (made by part_meshes, here in the canonical frame at q = 0).
   for k, mesh in enumerate(export.part_meshes(rec)):
     assert len(mesh.vertices) and inside(np.asarray(mesh.vertices)).mean() > 0.99, k

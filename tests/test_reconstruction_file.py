@@ -54,7 +54,7 @@ def test_round_trip_keeps_every_field(saved):
   np.testing.assert_allclose(info["canonical_from_gravity"][:3, 2], info["up"])
   # the saved file loads without pickles and the PLYs carry the same part labels
   assert np.load(out / "reconstruction.npz", allow_pickle=False)["part"].shape == rec.part.shape
-  np.testing.assert_array_equal(export.read_ply(out / "gaussians_state1.ply")["part"], rec.part)
+  np.testing.assert_array_equal(export.read_ply(out / "gaussians_state1.ply").part, rec.part)
 
 
 def test_bad_files_are_named(tmp_path):

@@ -31,6 +31,7 @@ from artsplat_jax.eval.matching import JointSpec, match_parts
 from artsplat_jax.eval.meshing import sample_surface, tsdf_fusion
 from artsplat_jax.eval.metrics import chamfer, psnr, psnr_masked, ssim
 from artsplat_jax.eval.visibility import seen_mask
+from artsplat_jax.geometry.gaussians import Gaussians
 from artsplat_jax.geometry.joints import MOVING_TYPES, JointType
 from artsplat_jax.geometry.surfaces import density_mesh
 from artsplat_jax.infer.articulate_recon import articulate_to
@@ -88,7 +89,7 @@ def gt_joints(example: dict) -> list:
 
 
 def _part_points(
-  recon: Reconstruction, g: dict, state: int, cams, cfg: EvalConfig, eps2d: float, rng
+  recon: Reconstruction, g: Gaussians, state: int, cams, cfg: EvalConfig, eps2d: float, rng
 ) -> list:
   """Surface samples [n, 3] per link (0 = base, k = part k) of the Gaussians g at `state`."""
   ext, Ks = cams
@@ -98,22 +99,22 @@ def _part_points(
     if sel.sum() < 4:
       out.append(np.zeros((0, 3)))
       continue
-    gk = {key: v[sel] for key, v in g.items()}
+    gk = g.take(sel)
     if cfg.meshing == "tsdf":
       r = render_gaussians(gk, ext, Ks, recon.height, recon.width, eps2d=eps2d)
       depth = np.where(r["alpha"] > 0.5, r["depth"], 0.0)
-      lo, hi = gk["means"].min(0), gk["means"].max(0)
+      lo, hi = gk.means.min(0), gk.means.max(0)
       pad = 0.1 * (hi - lo) + 1e-3
       mesh = tsdf_fusion(
         depth, ext, Ks, np.stack([lo - pad, hi + pad]), resolution=cfg.tsdf_resolution
       )
     elif cfg.meshing == "density":
-      mesh = density_mesh(gk["means"], gk["scales"], gk["opacities"])
+      mesh = density_mesh(gk.means, gk.scales, gk.opacities)
     else:
       raise ValueError(f"EvalConfig.meshing must be 'tsdf' or 'density', got {cfg.meshing!r}")
     pts = sample_surface(mesh, cfg.n_points, seed=int(rng.integers(1 << 30)))
     if pts.shape[0] == 0:  # nothing fused (e.g. a sliver): fall back to the centres
-      pts = gk["means"]
+      pts = gk.means
     out.append(pts)
   return out
 

@@ -1,5 +1,5 @@
-"""Pure-jnp geometry: quaternions, rotations, lines, cameras, joint semantics and the
-articulation transform.
+"""Pure-jnp geometry: quaternions, rotations, lines, cameras, joint semantics, the
+articulation transform and the `Gaussians` container.
 
 Every function takes any leading batch dimensions, is jit/vmap/grad-safe and has finite values
 and gradients at degenerate inputs (zero vectors, zero angles, coincident points).
@@ -24,6 +24,7 @@ from artsplat_jax.geometry.camera import (
   unproject_depth,
   vggt_to_pixel_center_K,
 )
+from artsplat_jax.geometry.gaussians import GAUSSIAN_FIELDS, Gaussians, as_gaussians
 from artsplat_jax.geometry.joints import (
   JM_AXIS,
   JM_CHANNELS,
@@ -63,6 +64,9 @@ from artsplat_jax.geometry.quaternion import (
 from artsplat_jax.geometry.rotation import rodrigues, rotation_angle, skew
 
 __all__ = [
+  "GAUSSIAN_FIELDS",
+  "Gaussians",
+  "as_gaussians",
   "JM_AXIS",
   "JM_CHANNELS",
   "JM_D",

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from artsplat_jax import geometry
+from artsplat_jax.geometry.gaussians import Gaussians
 from artsplat_jax.infer.reconstruction import Reconstruction
 
 __all__ = ["part_targets", "articulate_to", "delta_table", "filled_values"]
@@ -88,13 +89,14 @@ def _move(means, quats, part, state, types, axes, pivots, deltas):
   )
 
 
-def articulate_to(recon: Reconstruction, target) -> dict:
+def articulate_to(recon: Reconstruction, target) -> Gaussians:
   """Gaussians of `recon` at the target state.
 
   Returns:
-    dict(means [M,3], quats [M,4] wxyz, scales [M,3], opacities [M], sh [M,K,3]) as numpy,
-    canonical normalized frame; scales/opacities/sh are unchanged (SH is not rotated, as in
-    AnySplat).
+    `geometry.Gaussians` [M] (means [M,3], quats [M,4] wxyz, scales [M,3], opacities [M],
+    sh [M,K,3]) as numpy, canonical normalized frame; scales/opacities/sh are unchanged (SH is
+    not rotated, as in AnySplat). `part` is unset (so a PLY written from it has no labels);
+    `.replace(part=recon.part)` adds the labels.
   """
   p = len(recon.parts)
   types = np.zeros(p + 1, np.int32)
@@ -116,10 +118,4 @@ def articulate_to(recon: Reconstruction, target) -> dict:
       jnp.asarray(pivots),
       jnp.asarray(deltas),
     )
-  return dict(
-    means=np.asarray(means),
-    quats=np.asarray(quats),
-    scales=recon.scales,
-    opacities=recon.opacities,
-    sh=recon.sh,
-  )
+  return recon.gaussians.replace(means=np.asarray(means), quats=np.asarray(quats), part=None)

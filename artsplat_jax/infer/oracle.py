@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from artsplat_jax import geometry
+from artsplat_jax.geometry.gaussians import Gaussians
 from artsplat_jax.infer.parts import PartConfig
 from artsplat_jax.infer.reconstruction import SH_C0, PostConfig
 
@@ -108,8 +109,9 @@ def oracle_predictions(example: dict) -> dict:
   """Predictions-like dict from a dataset example (docs/INTERFACES.md layout, canonical frame).
 
   Uses `images`, `points`, `mask`, `depth`, `extrinsics`, `intrinsics`, `joint_map` (all
-  leading [S, V]). Returns the fields `infer.reconstruction.postprocess` reads, plus `valid`
-  (= the GT foreground mask) so background pixels make no Gaussians.
+  leading [S, V]). Returns the fields `infer.reconstruction.postprocess` reads (`gaussians` a
+  `geometry.Gaussians` [S,V,H,W] of numpy arrays), plus `valid` (= the GT foreground mask) so
+  background pixels make no Gaussians.
   """
   for key in ("images", "points", "mask", "depth", "extrinsics", "intrinsics", "joint_map"):
     if key not in example:
@@ -128,7 +130,7 @@ def oracle_predictions(example: dict) -> dict:
   sh = ((rgb - 0.5) / SH_C0)[..., None, :]  # [S, V, H, W, 1, 3]
   shp = (s_, v_, h_, w_)
   return dict(
-    gaussians=dict(
+    gaussians=Gaussians(
       means=pts,
       quats=quats.reshape(shp + (4,)),
       scales=scales.reshape(shp + (3,)),

@@ -17,6 +17,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from artsplat_jax.geometry.gaussians import Gaussians, as_gaussians
 from artsplat_jax.geometry.joints import JM_CHANNELS
 from artsplat_jax.infer.merge import voxel_merge
 from artsplat_jax.infer.parts import PartConfig, discover_parts
@@ -52,6 +53,8 @@ class Reconstruction:
   parts: list[Part]. extrinsics [S,V,3,4] w2c and intrinsics [S,V,3,3] (pixels) of the input
   images, image size (height, width). message: e.g. "no moving part found ...".
   timings: seconds per post-processing step.
+  `gaussians`: the Gaussian fields and their part labels as one `geometry.Gaussians` [M]
+  (`replace_gaussians` is the inverse).
   """
 
   means: np.ndarray
@@ -77,11 +80,38 @@ class Reconstruction:
   def num_gaussians(self) -> int:
     return int(self.means.shape[0])
 
+  @property
+  def gaussians(self) -> Gaussians:
+    """Gaussians [M] of the reconstruction (the arrays themselves, not copies), with
+    part = `self.part`."""
+    return Gaussians(
+      means=self.means,
+      quats=self.quats,
+      scales=self.scales,
+      opacities=self.opacities,
+      sh=self.sh,
+      part=self.part,
+    )
 
-def _get(obj: Any, name: str):
-  if isinstance(obj, dict):
-    return obj.get(name)
-  return getattr(obj, name, None)
+  def replace_gaussians(self, g: Gaussians) -> "Reconstruction":
+    """A copy whose Gaussian fields (and `part`, when g has one) are g's; the rest is shared."""
+    extra = {} if g.part is None else dict(part=g.part)
+    return dataclasses.replace(
+      self,
+      means=g.means,
+      quats=g.quats,
+      scales=g.scales,
+      opacities=g.opacities,
+      sh=g.sh,
+      **extra,
+    )
+
+
+def _get(preds: Any, name: str):
+  """Field `name` of `preds`, a `model.Predictions` or a dict of its fields (the oracle's)."""
+  if isinstance(preds, dict):
+    return preds.get(name)
+  return getattr(preds, name, None)
 
 
 def _normalize_quats(q: np.ndarray) -> np.ndarray:
@@ -99,8 +129,8 @@ def postprocess(
 
   Args:
     preds: `model.Predictions` or a dict with the same fields, leading [S, V, H, W]:
-      `gaussians` (means [..,3], quats [..,4] wxyz, scales [..,3], opacities [..], sh [..,K,3];
-      an object or dict), `merge_conf` [S,V,H,W], `joint_map` [S,V,H,W,11],
+      `gaussians` (a `geometry.Gaussians`, or a dict of its fields: means [..,3], quats [..,4]
+      wxyz, scales [..,3], opacities [..], sh [..,K,3]), `merge_conf` [S,V,H,W], `joint_map` [S,V,H,W,11],
       `extrinsics` [S,V,3,4], `intrinsics` [S,V,3,3]; optional `depth_conf` [S,V,H,W],
       `gaussians_raw` [S,V,H,W,83] and `valid` [S,V,H,W] bool (oracle: GT foreground).
     config: PostConfig.
@@ -115,7 +145,8 @@ def postprocess(
   g = _get(preds, "gaussians")
   if g is None:
     raise ValueError("postprocess: preds has no `gaussians`")
-  means = np.asarray(_get(g, "means"), np.float32)
+  g = as_gaussians(g)
+  means = np.asarray(g.means, np.float32)
   if means.ndim != 5 or means.shape[-1] != 3:
     raise ValueError(f"postprocess: gaussians.means must be [S,V,H,W,3], got {means.shape}")
   s_, v_, h_, w_ = means.shape[:4]
@@ -127,7 +158,7 @@ def postprocess(
     )
   conf = _get(preds, "merge_conf")
   conf = np.zeros(n, np.float32) if conf is None else np.asarray(conf, np.float32).reshape(n)
-  opac = np.asarray(_get(g, "opacities"), np.float32).reshape(n)
+  opac = np.asarray(g.opacities, np.float32).reshape(n)
   state = np.repeat(np.arange(s_, dtype=np.int32), v_ * h_ * w_)
 
   keep = np.isfinite(means.reshape(n, 3)).all(-1) & (opac >= config.min_opacity)
@@ -144,14 +175,14 @@ def postprocess(
   if use_raw:
     feats = np.asarray(raw, np.float32).reshape(n, -1)
   else:
-    quats = np.asarray(_get(g, "quats"), np.float32).reshape(n, 4)
+    quats = np.asarray(g.quats, np.float32).reshape(n, 4)
     quats = np.where(quats[:, :1] < 0, -quats, quats)
-    sh = np.asarray(_get(g, "sh"), np.float32)
+    sh = np.asarray(g.sh, np.float32)
     k = sh.shape[-2]
     feats = np.concatenate(
       [
         quats,
-        np.asarray(_get(g, "scales"), np.float32).reshape(n, 3),
+        np.asarray(g.scales, np.float32).reshape(n, 3),
         opac[:, None],
         sh.reshape(n, k * 3),
       ],

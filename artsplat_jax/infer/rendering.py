@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from artsplat_jax.geometry.gaussians import GAUSSIAN_FIELDS, Gaussians, as_gaussians
 from artsplat_jax.infer.articulate_recon import articulate_to
 from artsplat_jax.infer.reconstruction import Reconstruction
 from artsplat_jax.splat import EPS2D
@@ -12,7 +13,7 @@ __all__ = ["render_gaussians", "render_state"]
 
 
 def render_gaussians(
-  gaussians: dict,
+  gaussians: Gaussians | dict,
   extrinsics: np.ndarray,
   intrinsics: np.ndarray,
   height: int,
@@ -24,7 +25,8 @@ def render_gaussians(
   """Render Gaussians from C cameras.
 
   Args:
-    gaussians: dict(means [N,3], quats [N,4] wxyz, scales [N,3], opacities [N], sh [N,K,3]).
+    gaussians: `geometry.Gaussians` [N] (means [N,3], quats [N,4] wxyz, scales [N,3],
+      opacities [N], sh [N,K,3]; `part` ignored), or a dict of those fields.
     extrinsics: [C,3,4] world-to-camera (OpenCV). intrinsics: [C,3,3] pixels, pixel centres at
       +0.5 (rasterizer convention).
     background: RGB in [0,1] (white by default, as the evaluation protocol).
@@ -42,14 +44,13 @@ def render_gaussians(
   c = ext.shape[0]
   view = np.tile(np.eye(4, dtype=np.float32), (c, 1, 1))
   view[:, :3, :] = ext
-  n = int(np.asarray(gaussians["means"]).shape[0])
+  gaussians = as_gaussians(gaussians)
+  n = int(np.asarray(gaussians.means).shape[0])
   if n == 0:
     bg = np.broadcast_to(np.asarray(background, np.float32), (c, height, width, 3))
     z = np.zeros((c, height, width), np.float32)
     return dict(color=bg.copy(), alpha=z, depth=z.copy())
-  args = [
-    np.asarray(gaussians[k], np.float32) for k in ("means", "quats", "scales", "opacities", "sh")
-  ]
+  args = [np.asarray(getattr(gaussians, k), np.float32) for k in GAUSSIAN_FIELDS]
   # Pad the Gaussians to a power-of-two count (opacity 0: no contribution) and the cameras to
   # whole batches, so calls with similar sizes reuse one compiled rasterizer.
   n_pad = max(1024, 1 << (n - 1).bit_length()) - n
@@ -63,14 +64,15 @@ def render_gaussians(
     Ks = np.concatenate([Ks, np.repeat(Ks[-1:], c_pad, 0)])
   colors, alphas, depths = [], [], []
   for s in range(0, c + c_pad, batch):
-    out = splat.render_retry(
-      *args,
+    out = splat.rasterize(
+      Gaussians(*args),
       view[s : s + batch],
       Ks[s : s + batch],
       height,
       width,
       np.asarray(background, np.float32),
       eps2d=float(eps2d),
+      retry=True,
     )
     a = np.asarray(out.alpha)
     colors.append(np.clip(np.asarray(out.color), 0.0, 1.0))
@@ -101,7 +103,7 @@ def render_state(
   g = articulate_to(recon, target)
   if parts is not None:
     keep = np.isin(recon.part, np.asarray(list(parts)))
-    g = {k: v[keep] for k, v in g.items()}
+    g = g.take(keep)
   return render_gaussians(
     g, extrinsics, intrinsics, height or recon.height, width or recon.width, background
   )

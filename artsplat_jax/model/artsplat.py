@@ -17,7 +17,11 @@ import jax.numpy as jnp
 import numpy as np
 from flax import nnx, struct
 
+# The model's per-pixel Gaussians are the shared container (leading [S, V, H, W]; quats wxyz,
+# scales std devs in normalized world units, sh [.., K, 3] with K = (deg+1)^2, AnySplat's
+# sh_mask applied; `part` unset). `artsplat_jax.model.Gaussians` is this class.
 from artsplat_jax.geometry import (
+  Gaussians,
   pose_encoding_relative_to_first,
   pose_encoding_to_extri_intri,
   unproject_depth,
@@ -30,18 +34,6 @@ from artsplat_jax.model.heads.dpt import activate_depth, activate_points, dpt_he
 from artsplat_jax.model.heads.gaussian import GaussianHead
 from artsplat_jax.model.heads.joint import JointHead
 from artsplat_jax.model.layers import AbstractRngs, NumpyRngs
-
-
-@struct.dataclass
-class Gaussians:
-  """Per-pixel activated Gaussians, leading [S, V, H, W]. quats wxyz; scales are std devs in
-  normalized world units; sh [.., K, 3] with K = (deg+1)² (AnySplat's sh_mask applied)."""
-
-  means: jnp.ndarray
-  quats: jnp.ndarray
-  scales: jnp.ndarray
-  opacities: jnp.ndarray
-  sh: jnp.ndarray
 
 
 @struct.dataclass

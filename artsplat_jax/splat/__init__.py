@@ -3,6 +3,7 @@
 Public API:
   render(...) -> RenderResult            one camera, tiled, custom VJP
   render_views(...) -> RenderResult [C]  many cameras of one Gaussian set in one call
+  rasterize(gaussians, viewmats, Ks, ...) render_views (or render_retry) of a geometry.Gaussians
   render_dense(...) -> RenderResult      dense reference twin (every Gaussian x every pixel)
   render_retry(...) -> RenderResult      host-side: re-run with larger buckets on overflow
   plan_buckets(n_pairs, max_tile_count)  host-side bucket policy (powers of two)
@@ -20,6 +21,7 @@ from artsplat_jax.splat.api import (
   RenderResult,
   bucket,
   plan_buckets,
+  rasterize,
   render,
   render_retry,
   render_views,
@@ -40,6 +42,7 @@ __all__ = [
   "get_backend",
   "native_available",
   "plan_buckets",
+  "rasterize",
   "register_backend",
   "render",
   "render_dense",

@@ -1,4 +1,5 @@
-"""Public rasterizer API: `render`, `render_views`, `render_retry`, `plan_buckets`.
+"""Public rasterizer API: `render`, `render_views`, `render_retry`, `plan_buckets`, and
+`rasterize` (the same for a `geometry.Gaussians` container).
 
 Stages: projection (per camera) -> SH colour -> tile binning into static buffers -> tiled
 compositing with a custom VJP. Colour and camera depth are composited together as 4 features
@@ -15,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from artsplat_jax.geometry.gaussians import GAUSSIAN_FIELDS, Gaussians
 from artsplat_jax.splat import native
 from artsplat_jax.splat.backends import (
   Backend,
@@ -524,3 +526,30 @@ def render_retry(
     f"splat.render_retry: still overflowing after {max_tries} tries "
     f"(capacity={capacity}, tile_capacity={tile_capacity})"
   )
+
+
+def rasterize(
+  gaussians: Gaussians,
+  viewmats,
+  Ks,
+  height: int,
+  width: int,
+  background=None,
+  *,
+  retry: bool = False,
+  **kwargs,
+) -> RenderResult:
+  """Render a `geometry.Gaussians` container (leading [N]; `part` is ignored) from C cameras.
+
+  The container entry point of `render_views` (viewmats [C, 4, 4], Ks [C, 3, 3]; same keyword
+  arguments, same result with leading [C]). retry=True goes through `render_retry` instead
+  (host side, not jit-able: re-runs with larger buckets on overflow).
+  """
+  if not isinstance(gaussians, Gaussians):
+    raise TypeError(
+      f"splat.rasterize: expected geometry.Gaussians, got {type(gaussians).__name__} "
+      "(a dict converts with Gaussians.from_dict)"
+    )
+  args = [getattr(gaussians, k) for k in GAUSSIAN_FIELDS]
+  fn = render_retry if retry else render_views
+  return fn(*args, viewmats, Ks, height, width, background, **kwargs)

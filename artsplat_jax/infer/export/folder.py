@@ -50,7 +50,7 @@ def export_all(
   written = {}
   for s in range(recon.num_states):
     written[f"ply_state{s}"] = write_ply(
-      out_dir / f"gaussians_state{s}.ply", dict(articulate_to(recon, float(s)), part=recon.part)
+      out_dir / f"gaussians_state{s}.ply", articulate_to(recon, float(s)).replace(part=recon.part)
     )
   written["reconstruction"] = save_reconstruction(out_dir / "reconstruction.npz", recon, rbar)
   written["joints"] = write_joints_json(out_dir / "joints.json", recon, rbar)

@@ -48,7 +48,8 @@ def part_meshes(recon: Reconstruction, target=None, mesher=None) -> list:
   out = []
   for k in range(len(recon.parts) + 1):
     sel = recon.part == k
-    out.append(mesher(g["means"][sel], g["scales"][sel], g["opacities"][sel]))
+    gk = g.take(sel)
+    out.append(mesher(gk.means, gk.scales, gk.opacities))
   return out
 
 
@@ -137,7 +138,7 @@ def write_urdf(
   R = Rs / scale
   to_u = lambda p: np.asarray(p, np.float64) @ Rs.T + tu  # noqa: E731
   meshes = part_meshes(recon) if meshes is None else meshes
-  closed = articulate_to(recon, closed_target(recon))["means"]
+  closed = articulate_to(recon, closed_target(recon)).means
   nlinks = len(recon.parts) + 1
   pts = [to_u(closed[recon.part == k]) for k in range(nlinks)]
   pieces = collision.link_collision_pieces(pts, scale)
