@@ -80,7 +80,7 @@ def base_config():
   c.loss.smooth = ml_collections.ConfigDict(dict(channels=None))
   # VGGT's point-map loss (an auxiliary outside the paper; weight 0 = off; needs the point head)
   c.loss.points = ml_collections.ConfigDict(
-    dict(gamma=1.0, alpha=0.2, quantile=0.98, min_elements=1000, normal_scales=3)
+    dict(gamma=1.0, alpha=0.2, quantile=0.98, min_elements=1000, normal_scales=3, frame="first")
   )
   c.loss.rgb = ml_collections.ConfigDict(
     dict(

@@ -24,6 +24,9 @@ No argument (or "baseline") is tiny stage 1 itself with the probe's logging. Mod
               cameras are composed from them (`model.camera_object_frame`), and those per-frame
               cameras get the camera loss against the GT object-frame cameras (weight 3, as
               pose): each frame's pose becomes recognition of its own image
+  objpoints   the point-map loss in the object frame (`loss.points.frame="object"`, NOCS-style
+              canonical coordinates per pixel; with `points`): dense per-pixel supervision of
+              the object's orientation in each image
 Every probe validates every 100 steps on the same 10 validation examples (camera rotation
 error next to the identity guess, axis error, type accuracy, depth AbsRel). The paper-scale
 configs are untouched by all of this.
@@ -75,6 +78,10 @@ def _objframe(c):
   c.loss.weights.pose_object = 3.0
 
 
+def _objpoints(c):
+  c.loss.points.frame = "object"
+
+
 def _half(c):
   c.data.downsample = 2
   c.data.height = c.data.width = 56
@@ -102,6 +109,7 @@ MODIFICATIONS = dict(
   dino=_dino,
   patch8=_patch8,
   objframe=_objframe,
+  objpoints=_objpoints,
   half=_half,
   patch7=_patch7,
 )
@@ -115,6 +123,7 @@ _ORDER = (
   "patch7",
   "points",
   "objframe",
+  "objpoints",
   "pose_first",
   "batch2",
   "lr1e3",

@@ -112,3 +112,30 @@ def test_model_composes_relative_cameras_and_the_loss_reaches_the_camera_head():
   cam = [x for path, x in jax.tree_util.tree_leaves_with_path(grads) if "camera_head" in str(path)]
   assert cam and all(np.isfinite(np.asarray(x)).all() for x in cam)
   assert max(float(jnp.abs(x).max()) for x in cam) > 0
+
+
+def test_points_loss_in_the_object_frame():
+  import pytest
+
+  from artsplat_jax.data.example import world_points
+  from artsplat_jax.losses import points_loss
+
+  ex, _ = _example(3)
+  cfg = ml_collections.ConfigDict(
+    dict(gamma=1.0, alpha=0.2, quantile=0.98, min_elements=10, normal_scales=2, frame="object")
+  )
+  # the object-frame points computed independently: unproject the (normalized) depth through
+  # the object-frame cameras
+  obj_pts = world_points(ex["depth"], ex["object_extrinsics"], ex["intrinsics"])
+  conf = np.ones(ex["mask"].shape, np.float32)
+  right = points_loss(dict(world_points=obj_pts, world_points_conf=conf), ex, cfg)
+  assert float(right["points_reg"]) < 1e-4 and float(right["points_normal"]) < 1e-4
+  # the camera-0-frame points are wrong in the object frame (and right in the default frame)
+  wrong = points_loss(dict(world_points=ex["points"], world_points_conf=conf), ex, cfg)
+  assert float(wrong["points_reg"]) > 0.05
+  cfg.frame = "first"
+  first = points_loss(dict(world_points=ex["points"], world_points_conf=conf), ex, cfg)
+  assert float(first["points_reg"]) < 1e-6
+  cfg.frame = "camera"
+  with pytest.raises(ValueError, match="frame must be"):
+    points_loss(dict(world_points=ex["points"], world_points_conf=conf), ex, cfg)

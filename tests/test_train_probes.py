@@ -35,6 +35,8 @@ def test_modifications_change_only_their_part():
   assert (
     b2.data.batch_size * b2.train.eval_batches == base.data.batch_size * base.train.eval_batches
   )
+  assert tiny_probe.get_config("objpoints").loss.points.frame == "object"
+  assert base.loss.points.frame == "first"
   o = tiny_probe.get_config("objframe")
   assert loop.model_config(o).camera_object_frame and o.loss.weights.pose_object == 3.0
   assert (

@@ -6,6 +6,12 @@ every view, where it lies in camera 0's frame, a dense supervision of exactly th
 relation (relative pose × depth) that a camera head trained on 9 numbers per view can miss.
 Off unless `loss.weights.points > 0`, which needs `use_point_head=True` in the model.
 
+`loss.points.frame = "object"` (another from-scratch option) supervises the point head with the
+same points in the object's own frame instead (`object_extrinsics`; NOCS-style canonical
+coordinates): where every pixel lies on the object, a dense per-image target of the object's
+orientation in that image, which the object-frame camera head (`model.camera_object_frame`)
+needs per frame.
+
 Follows VGGT's released `regression_loss` with `gradient_loss_fn="normal"` (reference §5.4):
 with e = ‖X̂ − X‖₂ per valid GT pixel and c the predicted confidence,
   L_conf = mean(γ e c − α log c)            quantile-filtered, as in the depth loss
@@ -71,7 +77,9 @@ def points_loss(preds, batch, cfg):
     preds: `world_points` [S, V, H, W, 3] (canonical camera-0 frame, normalized units) and
       `world_points_conf` [S, V, H, W] (> 0), from the point head.
     batch: `points` [S, V, H, W, 3] (GT, same frame; 0 on bg), `mask` [S, V, H, W] bool.
-    cfg: `gamma`, `alpha`, `quantile`, `min_elements`, `normal_scales`.
+    cfg: `gamma`, `alpha`, `quantile`, `min_elements`, `normal_scales`, optional `frame`
+      ("first", default: GT `points` as stored; "object": those points mapped into the object
+      frame by `object_extrinsics[0, 0]`, camera 0 in the object frame).
 
   Returns:
     dict: points_conf, points_reg, points_normal, points (their sum).
@@ -85,6 +93,14 @@ def points_loss(preds, batch, cfg):
     )
   pred, conf = pred.astype(jnp.float32), conf.astype(jnp.float32)
   gt, mask = batch["points"], batch["mask"]
+  frame = cfg.get("frame", "first")
+  if frame == "object":
+    if "object_extrinsics" not in batch:
+      raise ValueError("points_loss: frame='object' needs object_extrinsics in the batch")
+    e0 = batch["object_extrinsics"][0, 0]  # object -> camera 0 (lengths / r̄, as the points)
+    gt = jnp.einsum("ji,...j->...i", e0[:, :3], gt - e0[:, 3])  # R0ᵀ (p − t0)
+  elif frame != "first":
+    raise ValueError(f"points_loss: frame must be 'first' or 'object', got {frame!r}")
   if pred.shape != gt.shape or conf.shape != mask.shape or mask.shape != gt.shape[:-1]:
     raise ValueError(
       f"points_loss: shapes pred {pred.shape} conf {conf.shape} gt {gt.shape} "
