@@ -16,6 +16,7 @@ def _layout(S, V, H, W, max_parts):
     part=((S, V, H, W), np.int32),
     points=((S, V, H, W, 3), np.float32),
     extrinsics=((S, V, 3, 4), np.float32),
+    object_extrinsics=((S, V, 3, 4), np.float32),
     intrinsics=((S, V, 3, 3), np.float32),
     joint_map=((S, V, H, W, 11), np.float32),
     joint_type=((K,), np.int32),
