@@ -83,14 +83,11 @@ def test_compiled_step_reports_memory_and_donates():
   from artsplat_jax.train import loop
 
   setup = loop.build(c, mesh, abstract_only=True)
-  batch = jax.eval_shape(
-    lambda: jax.tree.map(
-      jnp.asarray,
-      __import__("artsplat_jax.train.synthetic", fromlist=["x"]).SyntheticSource(2, 2, 2, 56, 56)[
-        0
-      ],
-    )
-  )
+  # one synthetic example built eagerly (it is made with numpy through data.example), then only
+  # its shapes and dtypes
+  from artsplat_jax.train.synthetic import SyntheticSource
+
+  batch = jax.tree.map(jnp.asarray, SyntheticSource(2, 2, 2, 56, 56)[0])
   batch = jax.tree.map(
     lambda x: jax.ShapeDtypeStruct((2,) + x.shape, x.dtype, sharding=setup.batch_sharding), batch
   )
