@@ -23,7 +23,7 @@ with e = ‖X̂ − X‖₂ per valid GT pixel and c the predicted confidence,
 
 import jax.numpy as jnp
 
-from artsplat_jax.geometry import safe_norm, safe_normalize
+from artsplat_jax.geometry import invert_extrinsics, safe_norm, safe_normalize, transform_points
 from artsplat_jax.losses._masked import confidence_regression, field, masked_mean
 
 
@@ -97,8 +97,8 @@ def points_loss(preds, batch, cfg):
   if frame == "object":
     if "object_extrinsics" not in batch:
       raise ValueError("points_loss: frame='object' needs object_extrinsics in the batch")
-    e0 = batch["object_extrinsics"][0, 0]  # object -> camera 0 (lengths / r̄, as the points)
-    gt = jnp.einsum("ji,...j->...i", e0[:, :3], gt - e0[:, 3])  # R0ᵀ (p − t0)
+    # camera 0 -> object: the inverse of object_extrinsics[0, 0] (lengths / r̄, as the points)
+    gt = transform_points(invert_extrinsics(batch["object_extrinsics"][0, 0]), gt)
   elif frame != "first":
     raise ValueError(f"points_loss: frame must be 'first' or 'object', got {frame!r}")
   if pred.shape != gt.shape or conf.shape != mask.shape or mask.shape != gt.shape[:-1]:
