@@ -16,7 +16,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent / "artsplat_jax"
 
 LAYERS = (
-  ("geometry", "io_json"),
+  ("geometry", "io_json", "native_build"),
   ("splat", "model", "data"),
   ("losses",),
   ("train", "infer"),

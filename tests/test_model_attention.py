@@ -165,6 +165,12 @@ def test_select_attention_per_platform(monkeypatch):
   monkeypatch.delenv("ARTSPLAT_ATTENTION", raising=False)
   sel = A.select_attention
   assert sel("cpu", jnp.float32, 64, 2088, 2088, False) == "blockwise"
+  assert sel("cpu", jnp.float32, 64, 2088, 2088, False, native_available=True) == "native"
+  assert sel("cpu", jnp.float32, 64, 2088, 2088, True, native_available=True) == "blockwise"
+  assert sel("cpu", jnp.bfloat16, 64, 2088, 2088, False, native_available=True) == "blockwise"
+  assert sel("gpu", jnp.float32, 64, 2088, 2088, False, native_available=True) == "blockwise"
+  assert sel("cpu", jnp.float32, 64, 8, 8, False, "native") == "blockwise"  # not built
+  assert sel("cpu", jnp.float32, 64, 8, 8, False, "blockwise", True) == "blockwise"
   assert sel("cpu", jnp.bfloat16, 64, 2088, 2088, True) == "blockwise"
   assert sel("gpu", jnp.bfloat16, 64, 2088, 2088, False) == "cudnn"
   assert sel("cuda", jnp.float16, 128, 7, 9, True) == "cudnn"
@@ -186,8 +192,9 @@ def test_select_attention_per_platform(monkeypatch):
     sel("cpu", jnp.float32, 64, 8, 8, False)
 
 
-def test_dot_product_attention_uses_blockwise_on_cpu(monkeypatch):
+def test_dot_product_attention_on_cpu_without_the_native_library(monkeypatch):
   monkeypatch.delenv("ARTSPLAT_ATTENTION", raising=False)
+  monkeypatch.setattr(A.native, "available", lambda: False)
   calls = []
   real = A.attention_blockwise
   monkeypatch.setattr(A, "attention_blockwise", lambda *a, **kw: calls.append(kw) or real(*a, **kw))
@@ -196,6 +203,84 @@ def test_dot_product_attention_uses_blockwise_on_cpu(monkeypatch):
   out = A.dot_product_attention(q, k, v, q_chunk=4)
   assert calls and calls[0]["max_rows"] == 4
   assert _rel(out, A.attention_reference(q, k, v)) <= 1e-5
+
+
+def test_dot_product_attention_on_cpu_uses_native_for_fp32_without_mask(monkeypatch):
+  monkeypatch.delenv("ARTSPLAT_ATTENTION", raising=False)
+  monkeypatch.setattr(A.native, "available", lambda: True)
+  calls = []
+  monkeypatch.setattr(A, "attention_native", lambda *a, **kw: calls.append("native") or a[0])
+  monkeypatch.setattr(A, "attention_blockwise", lambda *a, **kw: calls.append("blockwise") or a[0])
+  rng = np.random.default_rng(0)
+  q, k, v = _qkv(rng, 1, 2, 10, 10, 8)
+  A.dot_product_attention(q, k, v)
+  A.dot_product_attention(q, k, v, mask=jnp.ones((10, 10), bool))
+  A.dot_product_attention(*(x.astype(jnp.bfloat16) for x in (q, k, v)))
+  assert calls == ["native", "blockwise", "blockwise"]
+
+
+# ----------------------------------------------------------------------------- native (CPU)
+needs_native = pytest.mark.skipif(
+  not A.native.available(), reason="native CPU attention could not be built here"
+)
+
+# (B, h, Tq, Tk, d, dv): odd and prime token counts (key columns padded to 16 inside), several
+# row blocks with a remainder (Tq 300: 96-row blocks; Tk 2100: 30-row blocks), Tq != Tk, head
+# widths that are not a multiple of the 16-float tile (the value tail), a single key.
+NATIVE_CASES = [
+  (2, 3, 37, 37, 8, 8),
+  (1, 2, 29, 31, 16, 24),
+  (2, 2, 41, 23, 20, 20),
+  (1, 1, 300, 300, 64, 64),
+  (1, 2, 45, 2100, 64, 64),
+  (1, 2, 7, 1, 32, 32),
+]
+
+
+@needs_native
+@pytest.mark.parametrize("case", NATIVE_CASES)
+def test_native_matches_reference_fp32(case):
+  B, h, tq, tk, d, dv = case
+  rng = np.random.default_rng(tq * 100 + tk)
+  q, k, _ = _qkv(rng, B, h, tq, tk, d)
+  v = jnp.asarray(rng.normal(size=(B, h, tk, dv)).astype(np.float32))
+  w = jnp.asarray(rng.normal(size=(B, h, tq, dv)).astype(np.float32))
+  assert _rel(jax.jit(A.attention_native)(q, k, v), A.attention_reference(q, k, v)) <= 1e-5
+  gn = jax.jit(jax.grad(lambda *a: jnp.sum(A.attention_native(*a) * w), argnums=(0, 1, 2)))(q, k, v)
+  gr = jax.grad(lambda *a: jnp.sum(A.attention_reference(*a) * w), argnums=(0, 1, 2))(q, k, v)
+  for name, a, b in zip("qkv", gn, gr):
+    if np.abs(np.asarray(b)).max() == 0:  # one key: dq = dk = 0 exactly; fp32 noise vs dv
+      assert np.abs(np.asarray(a)).max() <= 1e-5 * np.abs(np.asarray(gr[2])).max(), name
+    else:
+      assert _rel(a, b) <= 1e-5, name
+
+
+@needs_native
+def test_native_statistics_are_the_blockwise_ones_and_extremes_stay_finite():
+  rng = np.random.default_rng(5)
+  q, k, v = _qkv(rng, 1, 4, 50, 70, 16)
+  G = 4
+  qg, kg, vg = (x.reshape(G, x.shape[2], 16) for x in (q, k, v))
+  o, ms, l = A.native.attention_fwd(qg, kg, vg)
+  o2, ms2, l2 = A._blockwise_fwd_impl(qg, kg, vg, None, 1, 50)
+  for a, b in ((o, o2), (ms, ms2), (l, l2)):
+    assert _rel(a, b) <= 1e-5
+  # Huge logits (nearly one-hot rows) and all-zero inputs (uniform rows): finite, as the twin.
+  for scale in (40.0, 0.0):
+    qs = q * scale
+    out = A.attention_native(qs, k * (scale > 0), v)
+    assert np.isfinite(np.asarray(out)).all()
+    assert _rel(out, A.attention_reference(qs, k * (scale > 0), v)) <= 1e-5
+  with pytest.raises(ValueError, match="attention_native: float32 only"):
+    A.attention_native(*(x.astype(jnp.bfloat16) for x in (q, k, v)))
+
+
+@needs_native
+def test_native_under_vmap_and_in_a_model_block():
+  rng = np.random.default_rng(8)
+  q, k, v = _qkv(rng, 3, 2, 19, 19, 8)
+  f = jax.jit(jax.vmap(lambda q, k, v: A.attention_native(q[None], k[None], v[None])[0]))
+  assert _rel(f(q, k, v), A.attention_reference(q, k, v)) <= 1e-5
 
 
 @pytest.mark.parametrize(

@@ -16,6 +16,10 @@ reference's finfo.min fill), in every implementation.
   1/sqrt(d) scale into the exponent and normalises after the PV product (one pass less over the
   logits). Measured speed-ups on the project's 2-core CPU box: benchmarks/RESULTS.md,
   "VGGT-size CPU forward".
+- `attention_native` (CPU, fp32, no mask): the blockwise function with a native forward
+  (model/native/attention_cpu.cc: register-blocked AVX2 products and a fused max/exp/sum pass
+  per row) and the blockwise XLA backward from the same saved row statistics. The default on
+  CPU wherever the native library builds.
 - `attention_cudnn` (GPU, bf16/fp16: jax.nn.dot_product_attention's cuDNN flash attention) and
   `attention_splash` (TPU: Pallas splash attention).
 
@@ -38,7 +42,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-IMPLEMENTATIONS = ("reference", "blockwise", "cudnn", "splash")
+from artsplat_jax.model import native
+
+IMPLEMENTATIONS = ("reference", "blockwise", "native", "cudnn", "splash")
 # Budgets of the blockwise attention's fp32 logits blocks, bytes, measured on the 2-core box
 # (benchmarks/RESULTS.md, "VGGT-size CPU forward", round-robin timings). Rows of one (batch,
 # head) group: 2,088 tokens: all 2,088 rows 121 ms, 1,044 rows 127 ms, 348 rows 153 ms;
@@ -231,12 +237,13 @@ def _blockwise_bwd_impl(qg, kg, vg, mg, og, msg, lg, dog, gb, bq):
         dq, dkb, dvb = _bwd_block(qr, kb, vb, mr, dor, msr, lr, dr, scale)
         return (carry[0] + dkb, carry[1] + dvb), dq
 
-      zero = jnp.zeros(kb.shape, jnp.float32)
+      # dk and dv have their own widths (d and dv differ in cross-attention-like uses).
+      zeros = (jnp.zeros(kb.shape, jnp.float32), jnp.zeros(vb.shape, jnp.float32))
       if n == 1:
-        (dkb, dvb), dq = step((zero, zero), jax.tree.map(lambda a: a[0], xs))
+        (dkb, dvb), dq = step(zeros, jax.tree.map(lambda a: a[0], xs))
         dq = dq[None]
       else:
-        (dkb, dvb), dq = jax.lax.scan(step, (zero, zero), xs)
+        (dkb, dvb), dq = jax.lax.scan(step, zeros, xs)
       return _unrows(dq), dkb, dvb
 
     xs = tuple(
@@ -269,6 +276,49 @@ def _blockwise_bwd(blocks, res, do):
 
 
 _blockwise.defvjp(_blockwise_fwd, _blockwise_bwd)
+
+
+# The native forward returns the same (o, scaled row max, row sum) as _blockwise_fwd_impl, so
+# the backward is the XLA blockwise one. bwd_blocks = (gb, bq) of that backward.
+@functools.partial(jax.custom_vjp, nondiff_argnums=(3,))
+def _native(qg, kg, vg, bwd_blocks):
+  return native.attention_fwd(qg, kg, vg)[0]
+
+
+def _native_fwd(qg, kg, vg, bwd_blocks):
+  o, ms, l = native.attention_fwd(qg, kg, vg)
+  return o, (qg, kg, vg, o, ms, l)
+
+
+def _native_bwd(bwd_blocks, res, do):
+  qg, kg, vg, o, ms, l = res
+  return _blockwise_bwd_impl(qg, kg, vg, None, o, ms, l, do, *bwd_blocks)
+
+
+_native.defvjp(_native_fwd, _native_bwd)
+
+
+def attention_native(q, k, v, *, max_rows: int = 0):
+  """`attention_blockwise` with the native CPU forward (fp32, no mask; needs
+  `native.available()`). Values match `attention_reference` to fp32 rounding (the native exp
+  is a ~1-ulp polynomial); the gradients are the blockwise backward's (`max_rows` caps its
+  query rows per block; the forward's blocks are sized for the cache in the kernel)."""
+  _check_qkv(q, k, v, None, "attention_native")
+  if q.dtype != jnp.float32 or k.dtype != jnp.float32 or v.dtype != jnp.float32:
+    raise ValueError(f"attention_native: float32 only, got {q.dtype}, {k.dtype}, {v.dtype}")
+  B, h, Tq, d = q.shape
+  Tk = k.shape[2]
+  G = B * h
+  bwd_blocks = attention_blocks(
+    G,
+    Tq,
+    Tk,
+    max(1, DEFAULT_BLOCK_BYTES // BWD_BUDGET_DIVISOR),
+    max_rows,
+    max(1, GROUP_BLOCK_BYTES // BWD_BUDGET_DIVISOR),
+  )
+  o = _native(q.reshape(G, Tq, d), k.reshape(G, Tk, d), v.reshape(G, Tk, v.shape[-1]), bwd_blocks)
+  return o.reshape(B, h, Tq, v.shape[-1])
 
 
 def attention_blockwise(
@@ -360,14 +410,16 @@ def select_attention(
   tk: int,
   has_mask: bool,
   override: Optional[str] = None,
+  native_available: bool = False,
 ) -> str:
   """The implementation for a call: the one place the choice is made.
 
   `override` (else $ARTSPLAT_ATTENTION) forces one of IMPLEMENTATIONS; a platform kernel forced
   where its conditions fail falls back like the automatic choice. Automatic: GPU -> "cudnn" for
   bf16/fp16 with head_dim ≤ 128 and a multiple of 8; TPU -> "splash" without a mask and with
-  Tq, Tk multiples of 128; everything else (CPU, fp32 GPU, masked TPU, ...) -> "blockwise"
-  (XLA).
+  Tq, Tk multiples of 128; CPU -> "native" for fp32 without a mask when `native_available`
+  (the caller's check that the native library loaded); everything else (bf16 or masked CPU,
+  fp32 GPU, masked TPU, ...) -> "blockwise" (XLA).
   """
   override = override if override is not None else os.environ.get(_ENV, "") or None
   if override is not None and override not in IMPLEMENTATIONS:
@@ -383,8 +435,11 @@ def select_attention(
     and platform != "rocm"
   )
   splash_ok = platform == "tpu" and not has_mask and tq % 128 == 0 and tk % 128 == 0
+  native_ok = platform == "cpu" and dt == jnp.float32 and not has_mask and native_available
   if override in ("reference", "blockwise"):
     return override
+  if override == "native":
+    return "native" if native_ok else "blockwise"
   if override == "cudnn":
     return "cudnn" if cudnn_ok else "blockwise"
   if override == "splash":
@@ -393,6 +448,8 @@ def select_attention(
     return "cudnn"
   if splash_ok:
     return "splash"
+  if native_ok:
+    return "native"
   return "blockwise"
 
 
@@ -427,11 +484,24 @@ def dot_product_attention(
   q [B, h, Tq, d], k/v [B, h, Tk, d] -> [B, h, Tq, d] in v's dtype.
   """
   _check_qkv(q, k, v, mask, "dot_product_attention")
+  platform = _platform()
+  fp32 = all(x.dtype == jnp.float32 for x in (q, k, v))
+  # Only look for (and build) the native library where it could be chosen.
+  native_ok = platform == "cpu" and fp32 and mask is None and native.available()
   impl = select_attention(
-    _platform(), q.dtype, q.shape[-1], q.shape[2], k.shape[2], mask is not None, implementation
+    platform,
+    q.dtype,
+    q.shape[-1],
+    q.shape[2],
+    k.shape[2],
+    mask is not None,
+    implementation,
+    native_available=native_ok,
   )
   if impl == "reference":
     return attention_reference(q, k, v, mask=mask)
+  if impl == "native":
+    return attention_native(q, k, v, max_rows=q_chunk)
   if impl == "cudnn":
     try:
       return attention_cudnn(q, k, v, mask=mask)
