@@ -24,6 +24,9 @@ No argument (or "baseline") is tiny stage 1 itself with the probe's logging. Mod
               cameras are composed from them (`model.camera_object_frame`), and those per-frame
               cameras get the camera loss against the GT object-frame cameras (weight 3, as
               pose): each frame's pose becomes recognition of its own image
+  stem        a conv stem instead of the linear patch projection: three 3×3 stride-2 convs with
+              ReLU and a 1×1 conv (`model.patch_embed="conv_stem"`, patch 8; with `half`: 7 × 7
+              tokens per 56² frame)
   objpoints   the point-map loss in the object frame (`loss.points.frame="object"`, NOCS-style
               canonical coordinates per pixel; with `points`): dense per-pixel supervision of
               the object's orientation in each image
@@ -88,6 +91,10 @@ def _half(c):
   c.model.overrides["img_size"] = 56
 
 
+def _stem(c):
+  c.model.overrides.update(patch_embed="conv_stem", patch_size=8)
+
+
 def _patch7(c):
   c.model.overrides.update(patch_size=7)
 
@@ -112,6 +119,7 @@ MODIFICATIONS = dict(
   objpoints=_objpoints,
   half=_half,
   patch7=_patch7,
+  stem=_stem,
 )
 # order of application: dims before the modules that read them
 _ORDER = (
@@ -121,6 +129,7 @@ _ORDER = (
   "dino",
   "patch8",
   "patch7",
+  "stem",
   "points",
   "objframe",
   "objpoints",

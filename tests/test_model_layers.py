@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from flax import nnx
 
 from artsplat_jax.model.conv import ConvTranspose2d, resize_bilinear_align_corners
 from artsplat_jax.model.heads.dpt import dpt_pos_embed
@@ -177,3 +178,23 @@ def test_add_pos_embed_equals_table():
   np.testing.assert_allclose(
     np.asarray(add_pos_embed(x, 70, 56))[0], dpt_pos_embed(3, 5, 8, img_w=70, img_h=56), atol=1e-7
   )
+
+
+def test_conv_stem_tokens_receptive_field_and_config_check():
+  from artsplat_jax.model import ModelConfig
+  from artsplat_jax.model.patch_embed import ConvStem
+
+  stem = ConvStem(8, 3, 128, rngs=nnx.Rngs(0))
+  assert [c.weight.shape for c in stem.convs] == [(3, 3, 3, 16), (3, 3, 16, 32), (3, 3, 32, 64)]
+  assert stem.proj.weight.shape == (1, 1, 64, 128)
+  x = jnp.asarray(np.random.default_rng(0).normal(size=(2, 56, 40, 3)).astype(np.float32))
+  y = stem(x)
+  assert y.shape == (2, 7 * 5, 128)
+  # Token (row 3, col 2) of image 0 depends only on pixels near its 8x8 cell (3x3 stride-2
+  # convs: receptive field 15 px), and on nothing in image 1.
+  g = jax.grad(lambda x: stem(x)[0, 3 * 5 + 2].sum())(x)
+  ys, xs = np.nonzero(np.abs(np.asarray(g[0])).sum(-1))
+  assert ys.min() >= 24 - 8 and ys.max() < 32 + 8 and xs.min() >= 16 - 8 and xs.max() < 24 + 8
+  assert float(jnp.abs(g[1]).max()) == 0.0
+  with pytest.raises(ValueError, match="power-of-two"):
+    ModelConfig.tiny(patch_embed="conv_stem", patch_size=14)

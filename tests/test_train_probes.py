@@ -35,6 +35,8 @@ def test_modifications_change_only_their_part():
   assert (
     b2.data.batch_size * b2.train.eval_batches == base.data.batch_size * base.train.eval_batches
   )
+  m = loop.model_config(tiny_probe.get_config("half+stem"))
+  assert (m.patch_embed, m.patch_size, m.img_size) == ("conv_stem", 8, 56)
   assert tiny_probe.get_config("objpoints").loss.points.frame == "object"
   assert base.loss.points.frame == "first"
   o = tiny_probe.get_config("objframe")

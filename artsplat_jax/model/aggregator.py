@@ -18,7 +18,7 @@ from flax import nnx
 
 from artsplat_jax.model.config import ModelConfig
 from artsplat_jax.model.layers import Block, as_dtype, rope_positions, trunc_normal
-from artsplat_jax.model.patch_embed import DinoV2, PatchEmbed
+from artsplat_jax.model.patch_embed import ConvStem, DinoV2, PatchEmbed
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -38,6 +38,10 @@ class Aggregator(nnx.Module):
     self.cfg = cfg
     if cfg.patch_embed == "conv":
       self.patch_embed = PatchEmbed(
+        cfg.patch_size, 3, C, rngs=rngs, dtype=cfg.dtype, param_dtype=cfg.param_dtype
+      )
+    elif cfg.patch_embed == "conv_stem":
+      self.patch_embed = ConvStem(
         cfg.patch_size, 3, C, rngs=rngs, dtype=cfg.dtype, param_dtype=cfg.param_dtype
       )
     else:

@@ -38,7 +38,7 @@ class ModelConfig:
   """Dimensions and switches of the ArtSplat model. All fields hashable (usable as jit static).
 
   Backbone (VGGT aggregator, reference §2): `embed_dim` C, `depth` L alternating frame/global
-  block pairs, `num_heads`, `mlp_ratio`, `num_register_tokens`, `patch_embed` in {"conv", "dino"}
+  block pairs, `num_heads`, `mlp_ratio`, `num_register_tokens`, `patch_embed` in {"conv", "dino", "conv_stem"}
   (DINOv2 with registers; `dino_*` give its dims), `rope_freq` (0 disables RoPE), `qk_norm`.
   Heads consume 2C-wide frame‖global tokens of layers `intermediate_layer_idx`.
   """
@@ -55,7 +55,9 @@ class ModelConfig:
   qk_norm: bool = True
   rope_freq: float = 100.0
   init_values: float = 0.01
-  patch_embed: str = "dino"  # "dino" (DINOv2 ViT with registers) or "conv"
+  # "dino" (DINOv2 ViT with registers), "conv" (one linear patch projection) or "conv_stem"
+  # (3×3 stride-2 convs, patch a power of two: a from-scratch option of the tiny configs)
+  patch_embed: str = "dino"
   dino_depth: int = 24
   dino_num_heads: int = 16
   dino_mlp_ratio: float = 4.0
@@ -136,8 +138,12 @@ class ModelConfig:
       bad("dpt_out_channels and intermediate_layer_idx need exactly 4 entries")
     if any(not 0 <= i < self.depth for i in self.intermediate_layer_idx):
       bad(f"intermediate_layer_idx {self.intermediate_layer_idx} outside [0, {self.depth})")
-    if self.patch_embed not in ("conv", "dino"):
-      bad(f"patch_embed must be 'conv' or 'dino', got {self.patch_embed!r}")
+    if self.patch_embed not in ("conv", "dino", "conv_stem"):
+      bad(f"patch_embed must be 'conv', 'dino' or 'conv_stem', got {self.patch_embed!r}")
+    if self.patch_embed == "conv_stem" and (
+      self.patch_size < 2 or self.patch_size & (self.patch_size - 1)
+    ):
+      bad(f"patch_embed 'conv_stem' needs a power-of-two patch_size, got {self.patch_size}")
     if self.joint_head_mode not in ("dual", "single"):
       bad(f"joint_head_mode must be 'dual' or 'single', got {self.joint_head_mode!r}")
     if self.use_csa and not self.use_state_tokens:

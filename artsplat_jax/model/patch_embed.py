@@ -1,13 +1,15 @@
-"""Patch embeds: a plain conv (tiny configs) and DINOv2 ViT with registers (VGGT-1B: ViT-L/14 reg4).
+"""Patch embeds: a plain conv (tiny configs), a conv stem (a tiny-config option) and DINOv2 ViT
+with registers (VGGT-1B: ViT-L/14 reg4).
 
-Both map ImageNet-normalized images [N, H, W, 3] (H, W multiples of 14) to patch tokens
-[N, h·w, C], row-major, h = H/14, w = W/14.
+All map ImageNet-normalized images [N, H, W, 3] (H, W multiples of the patch) to patch tokens
+[N, h·w, C], row-major, h = H/patch, w = W/patch.
 """
 
 from __future__ import annotations
 
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import nnx
@@ -34,6 +36,43 @@ class PatchEmbed(nnx.Module):
     )
 
   def __call__(self, x):
+    y = self.proj(x)
+    N, h, w, C = y.shape
+    return y.reshape(N, h * w, C)
+
+
+class ConvStem(nnx.Module):
+  """Early-convolution patch embed: log2(patch) 3×3 stride-2 convs with ReLU (channels
+  `dim`/2^k, doubling toward dim/2, at least 16), then a 1×1 conv to `dim` -> [N, h·w, C] with
+  h = H/patch. A from-scratch option of the tiny configs (issue 13): a linear patch projection
+  gives a transformer little to recognise or match views with, and early convolutions are the
+  known fix for ViTs that learn slowly (Xiao et al. 2021). `patch` must be a power of two;
+  params `convs/<i>/{weight,bias}`, `proj/{weight,bias}`.
+  """
+
+  def __init__(
+    self,
+    patch: int,
+    in_ch: int,
+    dim: int,
+    *,
+    rngs: nnx.Rngs,
+    dtype="float32",
+    param_dtype="float32",
+  ):
+    n = int(round(math.log2(patch)))
+    if patch < 2 or 2**n != patch:
+      raise ValueError(f"ConvStem: patch must be a power of two >= 2, got {patch}")
+    chans = [in_ch] + [max(16, dim // 2 ** (n - i)) for i in range(n)]
+    conv = dict(rngs=rngs, dtype=dtype, param_dtype=param_dtype)
+    self.convs = nnx.List(
+      [Conv2d(chans[i], chans[i + 1], 3, stride=2, padding=1, **conv) for i in range(n)]
+    )
+    self.proj = Conv2d(chans[-1], dim, 1, **conv)
+
+  def __call__(self, x):
+    for c in self.convs:
+      x = jax.nn.relu(c(x))
     y = self.proj(x)
     N, h, w, C = y.shape
     return y.reshape(N, h * w, C)
