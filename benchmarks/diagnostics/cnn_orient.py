@@ -70,7 +70,9 @@ def init(key):
 
 def forward(ps, x):
   for w, b in ps[:4]:
-    x = jax.lax.conv_general_dilated(x, w, (2, 2), "SAME", dimension_numbers=("NHWC", "HWIO", "NHWC"))
+    x = jax.lax.conv_general_dilated(
+      x, w, (2, 2), "SAME", dimension_numbers=("NHWC", "HWIO", "NHWC")
+    )
     x = jax.nn.relu(x + b)
   x = x.reshape(x.shape[0], -1)  # 4 x 4 x 128: keeps where things are in the frame
   x = jax.nn.relu(x @ ps[4][0] + ps[4][1])
@@ -154,7 +156,9 @@ def main():
       )
   report("CNN", rot_from_bins(pa, pe), Rva, Ova)
   ma, me = np.bincount(atr).argmax(), np.bincount(etr).argmax()
-  report("most frequent bins", rot_from_bins(np.full_like(ava, ma), np.full_like(eva, me)), Rva, Ova)
+  report(
+    "most frequent bins", rot_from_bins(np.full_like(ava, ma), np.full_like(eva, me)), Rva, Ova
+  )
   report("GT bins (quantisation floor)", rot_from_bins(ava, eva), Rva, Ova)
 
 
