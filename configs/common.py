@@ -65,7 +65,15 @@ def base_config():
   c.loss = ml_collections.ConfigDict()
   c.loss.weights = ml_collections.ConfigDict(
     dict(
-      pose=3.0, pose_object=0.0, depth=3.0, joint=5.0, consist=0.5, smooth=0.1, points=0.0, rgb=0.0
+      pose=3.0,
+      pose_object=0.0,
+      pose_bins=0.0,
+      depth=3.0,
+      joint=5.0,
+      consist=0.5,
+      smooth=0.1,
+      points=0.0,
+      rgb=0.0,
     )
   )
   c.loss.pose = ml_collections.ConfigDict(

@@ -27,6 +27,10 @@ No argument (or "baseline") is tiny stage 1 itself with the probe's logging. Mod
   stem        a conv stem instead of the linear patch projection: three 3×3 stride-2 convs with
               ReLU and a 1×1 conv (`model.patch_embed="conv_stem"`, patch 8; with `half`: 7 × 7
               tokens per 56² frame)
+  bins        (with objframe) each frame's viewpoint as azimuth × elevation classes (36 × 10°,
+              9 × 10°; `model.camera_view_bins`) with their cross-entropy (`pose_bins`,
+              weight 1); the object-frame rotation is the predicted bins' (one mode of a
+              multimodal answer, where the quaternion regression averages the modes)
   objpoints   the point-map loss in the object frame (`loss.points.frame="object"`, NOCS-style
               canonical coordinates per pixel; with `points`): dense per-pixel supervision of
               the object's orientation in each image
@@ -81,6 +85,11 @@ def _objframe(c):
   c.loss.weights.pose_object = 3.0
 
 
+def _bins(c):
+  c.model.overrides["camera_view_bins"] = (36, 9)
+  c.loss.weights.pose_bins = 1.0
+
+
 def _objpoints(c):
   c.loss.points.frame = "object"
 
@@ -120,6 +129,7 @@ MODIFICATIONS = dict(
   half=_half,
   patch7=_patch7,
   stem=_stem,
+  bins=_bins,
 )
 # order of application: dims before the modules that read them
 _ORDER = (
@@ -132,6 +142,7 @@ _ORDER = (
   "stem",
   "points",
   "objframe",
+  "bins",
   "objpoints",
   "pose_first",
   "batch2",

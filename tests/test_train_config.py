@@ -28,6 +28,7 @@ def test_config_builds_model_config(name):
   assert set(c.loss.weights.keys()) == {
     "pose",
     "pose_object",
+    "pose_bins",
     "depth",
     "joint",
     "consist",
@@ -57,7 +58,9 @@ def test_paper_hyperparameters_in_full_configs():
   # the from-scratch auxiliaries and curricula (issue 13) stay off at paper scale
   for c in (c1, c2):
     assert c.loss.weights.points == 0.0 and c.loss.weights.pose_object == 0.0
-    assert not loop.model_config(c).camera_object_frame
+    assert c.loss.weights.pose_bins == 0.0
+    m = loop.model_config(c)
+    assert not m.camera_object_frame and m.camera_view_bins == () and m.patch_embed == "dino"
     assert c.data.view_curriculum is None and c.data.max_joints is None
     assert not loop.model_config(c).use_point_head
   assert c2.loss.weights.rgb == 1.0 and c2.loss.rgb.lpips_weight == 0.1

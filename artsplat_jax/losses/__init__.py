@@ -12,18 +12,20 @@ from artsplat_jax.losses.consistency import consistency_loss, part_means
 from artsplat_jax.losses.depth import depth_loss, gradient_loss
 from artsplat_jax.losses.joint import joint_loss
 from artsplat_jax.losses.points import points_loss
-from artsplat_jax.losses.pose import pose_loss, pose_object_loss
+from artsplat_jax.losses.pose import pose_bins_loss, pose_loss, pose_object_loss
 from artsplat_jax.losses.render import render_loss, render_states, rgb_loss
 from artsplat_jax.losses.smooth import smooth_loss
 
 # term -> (loss function, name of its sub-config in `loss`, or None). Every function is
 # f(preds, batch, sub_cfg) -> dict holding at least the term's own key; `rgb` also takes the
 # LPIPS weights. `points` (VGGT's point-map loss) and `pose_object` (the camera loss on the
-# head's object-frame cameras, with `model.camera_object_frame`) are auxiliaries outside the
+# head's object-frame cameras, with `model.camera_object_frame`) and `pose_bins` (the
+# viewpoint-bin cross-entropy, with `model.camera_view_bins`) are auxiliaries outside the
 # paper, off by default.
 _TERMS = {
   "pose": (pose_loss, "pose"),
   "pose_object": (pose_object_loss, "pose"),
+  "pose_bins": (pose_bins_loss, None),
   "depth": (depth_loss, "depth"),
   "joint": (joint_loss, "joint"),
   "consist": (consistency_loss, None),
@@ -76,6 +78,7 @@ __all__ = [
   "part_means",
   "points_loss",
   "pose_loss",
+  "pose_bins_loss",
   "pose_object_loss",
   "render_loss",
   "render_states",

@@ -14,9 +14,10 @@ Difference from VGGT: VGGT averages over the *valid* sequences of a batch; we co
 example and the trainer averages over all examples, so a gated example contributes 0.
 """
 
+import jax
 import jax.numpy as jnp
 
-from artsplat_jax.geometry import extri_intri_to_pose_encoding
+from artsplat_jax.geometry import extri_intri_to_pose_encoding, view_bins
 from artsplat_jax.losses._masked import field
 
 
@@ -97,3 +98,34 @@ def pose_object_loss(preds, batch, cfg):
   gt = extri_intri_to_pose_encoding(batch["object_extrinsics"], batch["intrinsics"], h, w)
   valid = jnp.sum(batch["mask"][0, 0]) > cfg.min_valid_pixels
   return _pose_terms(enc, gt, valid, cfg, "pose_object")
+
+
+# Width of the soft viewpoint targets, in bins: neighbouring bins share the credit, so a
+# prediction one bin off costs less than one on the far side.
+VIEW_BIN_SIGMA = 1.0
+
+
+def pose_bins_loss(preds, batch, cfg=None):
+  """Cross-entropy of the viewpoint bins (`model.camera_view_bins`, an auxiliary outside the
+  paper) against the GT object-frame cameras' azimuth and elevation (geometry/view_bins.py),
+  with soft targets of VIEW_BIN_SIGMA bins, averaged over the frames.
+
+  Args:
+    preds: with `view_logits_az` [S, V, A] and `view_logits_el` [S, V, E].
+    batch: `object_extrinsics` [S, V, 3, 4] (object-frame w2c).
+    cfg: unused (the term has no sub-config).
+
+  Returns:
+    dict: pose_bins_az, pose_bins_el (mean cross-entropies, nats), pose_bins (their sum).
+  """
+  del cfg
+  if preds.view_logits_az is None or preds.view_logits_el is None:
+    raise ValueError("pose_bins_loss: the model has no viewpoint bins (set model.camera_view_bins)")
+  if "object_extrinsics" not in batch:
+    raise ValueError("pose_bins_loss: the batch has no object_extrinsics (data.example)")
+  az, el = view_bins.view_angles(batch["object_extrinsics"][..., :3, :3])
+  la, le = preds.view_logits_az, preds.view_logits_el
+  ta, te = view_bins.bin_targets(az, el, la.shape[-1], le.shape[-1], VIEW_BIN_SIGMA)
+  ce_a = -jnp.mean(jnp.sum(ta * jax.nn.log_softmax(la, -1), -1))
+  ce_e = -jnp.mean(jnp.sum(te * jax.nn.log_softmax(le, -1), -1))
+  return {"pose_bins_az": ce_a, "pose_bins_el": ce_e, "pose_bins": ce_a + ce_e}

@@ -24,8 +24,11 @@ from artsplat_jax.geometry import (
   Gaussians,
   pose_encoding_relative_to_first,
   pose_encoding_to_extri_intri,
+  rotmat_to_quat,
   unproject_depth,
+  wxyz_to_xyzw,
 )
+from artsplat_jax.geometry.view_bins import bins_to_rotation
 from artsplat_jax.model.aggregator import Aggregator
 from artsplat_jax.model.config import ModelConfig
 from artsplat_jax.model.csa import CrossStateAttention
@@ -33,7 +36,7 @@ from artsplat_jax.model.heads.camera import CameraHead
 from artsplat_jax.model.heads.dpt import activate_depth, activate_points, dpt_head_from_cfg
 from artsplat_jax.model.heads.gaussian import GaussianHead
 from artsplat_jax.model.heads.joint import JointHead
-from artsplat_jax.model.layers import AbstractRngs, NumpyRngs
+from artsplat_jax.model.layers import AbstractRngs, Linear, NumpyRngs
 
 
 @struct.dataclass
@@ -47,6 +50,8 @@ class Predictions:
   joint_map [S,V,H,W,11]. Optional (None unless enabled): world_points / world_points_conf
   from VGGT's point head; pose_enc_object_list [T,S,V,9], the head's cameras in its shared
   object-centred frame (`camera_object_frame`; pose_enc_list is then composed from it);
+  view_logits_az [S,V,A] / view_logits_el [S,V,E], the viewpoint-bin logits of
+  `camera_view_bins` (the last object-frame rotation is theirs);
   aggregator layer outputs `tokens` [L,S,V,P,2C] with `return_tokens=True`.
   """
 
@@ -64,6 +69,8 @@ class Predictions:
   world_points: Optional[jnp.ndarray] = None
   world_points_conf: Optional[jnp.ndarray] = None
   pose_enc_object_list: Optional[jnp.ndarray] = None
+  view_logits_az: Optional[jnp.ndarray] = None
+  view_logits_el: Optional[jnp.ndarray] = None
   tokens: Optional[jnp.ndarray] = None
 
 
@@ -110,6 +117,17 @@ class ArtSplat(nnx.Module):
       param_dtype=cfg.param_dtype,
       remat=cfg.remat,
     )
+    self.view_bins_head = (
+      Linear(
+        cfg.token_dim,
+        sum(cfg.camera_view_bins),
+        rngs=rngs,
+        dtype=cfg.head_dtype,
+        param_dtype=cfg.param_dtype,
+      )
+      if cfg.camera_view_bins
+      else None
+    )
     self.depth_head = dpt_head_from_cfg(cfg, 2, cfg.depth_head_features_2, rngs)
     self.point_head = (
       dpt_head_from_cfg(cfg, 4, cfg.depth_head_features_2, rngs) if cfg.use_point_head else None
@@ -137,7 +155,22 @@ class ArtSplat(nnx.Module):
     tokens = self.aggregator(flat, num_states=S)  # L × [N, P, 2C]
     ps = cfg.num_special_tokens
 
-    enc_list = self.camera_head(tokens[-1][:, 0], cfg.camera_iterations)  # [T, N, 9]
+    view_az = view_el = None
+    if cfg.camera_view_bins:
+      enc_list, feats = self.camera_head(
+        tokens[-1][:, 0], cfg.camera_iterations, return_features=True
+      )
+      na = cfg.camera_view_bins[0]
+      logits = self.view_bins_head(feats).astype(jnp.float32)  # [N, A + E]
+      view_az, view_el = logits[:, :na], logits[:, na:]
+      # The last iteration's object-frame rotation is the predicted viewpoint's (no gradient:
+      # the bins learn from their cross-entropy, `losses.pose_bins_loss`); its translation
+      # stays the head's (a camera looking at the origin has t = (0, 0, distance) whatever
+      # its rotation).
+      q = wxyz_to_xyzw(rotmat_to_quat(bins_to_rotation(view_az, view_el)))
+      enc_list = enc_list.at[-1, :, 3:7].set(q)
+    else:
+      enc_list = self.camera_head(tokens[-1][:, 0], cfg.camera_iterations)  # [T, N, 9]
     enc_object = None
     if cfg.camera_object_frame:
       enc_object = enc_list
@@ -209,6 +242,8 @@ class ArtSplat(nnx.Module):
       pose_enc_object_list=(
         None if enc_object is None else enc_object.reshape((enc_object.shape[0], S, V, 9))
       ),
+      view_logits_az=None if view_az is None else sv(view_az),
+      view_logits_el=None if view_el is None else sv(view_el),
       tokens=(
         jnp.stack(tokens).reshape((len(tokens), S, V) + tokens[0].shape[1:])
         if return_tokens

@@ -73,6 +73,12 @@ class ModelConfig:
   # (`geometry.pose_encoding_relative_to_first`), so a frame's pose is a per-image recognition
   # task and frame 0 is exactly the identity. Same parameters either way.
   camera_object_frame: bool = False
+  # () (VGGT, the paper) or (num_azimuth, num_elevation): with camera_object_frame, a linear
+  # layer on the camera head's last trunk features classifies each frame's viewpoint (azimuth,
+  # elevation of a no-roll camera looking at the object, geometry/view_bins.py) and the
+  # object-frame rotation of the last iteration is the predicted bins' (a multimodal answer a
+  # quaternion regression averages away). A from-scratch tiny-config option (issue 13).
+  camera_view_bins: Tuple[int, ...] = ()
   # --- DPT heads (depth, point, Gaussian, joint share the layout)
   dpt_features: int = 256
   dpt_out_channels: Tuple[int, int, int, int] = (256, 512, 1024, 1024)
@@ -138,6 +144,15 @@ class ModelConfig:
       bad("dpt_out_channels and intermediate_layer_idx need exactly 4 entries")
     if any(not 0 <= i < self.depth for i in self.intermediate_layer_idx):
       bad(f"intermediate_layer_idx {self.intermediate_layer_idx} outside [0, {self.depth})")
+    if self.camera_view_bins and (
+      len(self.camera_view_bins) != 2
+      or min(self.camera_view_bins) < 2
+      or not self.camera_object_frame
+    ):
+      bad(
+        "camera_view_bins needs (num_azimuth >= 2, num_elevation >= 2) and camera_object_frame,"
+        f" got {self.camera_view_bins!r}"
+      )
     if self.patch_embed not in ("conv", "dino", "conv_stem"):
       bad(f"patch_embed must be 'conv', 'dino' or 'conv_stem', got {self.patch_embed!r}")
     if self.patch_embed == "conv_stem" and (

@@ -62,8 +62,10 @@ class CameraHead(nnx.Module):
     self.pose_branch = Mlp(dim_in, dim_in // 2, 9, **kw)
     self.remat = remat
 
-  def __call__(self, cam_tokens, iterations: int = 4):
-    """cam_tokens [N, 2C] -> activated encodings [iterations, N, 9] (fp32)."""
+  def __call__(self, cam_tokens, iterations: int = 4, return_features: bool = False):
+    """cam_tokens [N, 2C] -> activated encodings [iterations, N, 9] (fp32); with
+    `return_features` also the last iteration's normalized trunk output [N, 2C] (what the
+    pose branch reads; the view-bin classifier of `camera_view_bins` reads it too)."""
     t = self.token_norm(cam_tokens)[None]  # [1, N, 2C]
     N = t.shape[1]
     raw = None
@@ -80,7 +82,9 @@ class CameraHead(nnx.Module):
       m = gate * (self.adaln_norm(t) * (1.0 + scale) + shift) + t
       for blk in self.trunk:
         m = call_block(blk, self.remat, m)
-      delta = self.pose_branch(self.trunk_norm(m)).astype(jnp.float32)
+      feats = self.trunk_norm(m)
+      delta = self.pose_branch(feats).astype(jnp.float32)
       raw = delta if raw is None else raw + delta
       outs.append(activate_pose(raw))
-    return jnp.stack(outs)[:, 0]
+    encs = jnp.stack(outs)[:, 0]
+    return (encs, feats[0].astype(jnp.float32)) if return_features else encs
