@@ -105,6 +105,9 @@ def test_model_with_view_bins_composes_relative_cameras_from_the_bins():
   )
   graphdef, params = init(cfg, seed=0)
   assert params["view_bins_head"]["weight"].shape == (cfg.token_dim, 16)
+  from artsplat_jax.model.artsplat import group_of
+
+  assert group_of("view_bins_head/weight", cfg) == "camera"  # trained with the camera head
   imgs = jnp.asarray(np.random.default_rng(0).uniform(size=(2, 2, 56, 56, 3)).astype(np.float32))
   p = apply(graphdef, params, imgs)
   assert p.view_logits_az.shape == (2, 2, 12) and p.view_logits_el.shape == (2, 2, 4)

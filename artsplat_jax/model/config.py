@@ -22,7 +22,7 @@ DEFAULT_GROUP_RULES: Tuple[Tuple[str, str], ...] = (
   ("dino", r"^aggregator/patch_embed/(?!.*/lora_[ab]$)"),
   ("state_tokens", r"^aggregator/state_token$"),
   ("aggregator", r"^aggregator/(?!patch_embed/)(?!state_token$)(?!.*/lora_[ab]$)"),
-  ("camera", r"^camera_head/"),
+  ("camera", r"^(camera_head|view_bins_head)/"),
   ("depth", r"^depth_head/"),
   ("point", r"^point_head/"),
   ("gaussian", r"^gaussian_param_head/"),
