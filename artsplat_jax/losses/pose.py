@@ -119,12 +119,13 @@ def pose_bins_loss(preds, batch, cfg=None):
     dict: pose_bins_az, pose_bins_el (mean cross-entropies, nats), pose_bins (their sum).
   """
   del cfg
-  if preds.view_logits_az is None or preds.view_logits_el is None:
+  get = lambda name: preds.get(name) if hasattr(preds, "keys") else getattr(preds, name, None)  # noqa: E731
+  la, le = get("view_logits_az"), get("view_logits_el")
+  if la is None or le is None:
     raise ValueError("pose_bins_loss: the model has no viewpoint bins (set model.camera_view_bins)")
   if "object_extrinsics" not in batch:
     raise ValueError("pose_bins_loss: the batch has no object_extrinsics (data.example)")
   az, el = view_bins.view_angles(batch["object_extrinsics"][..., :3, :3])
-  la, le = preds.view_logits_az, preds.view_logits_el
   ta, te = view_bins.bin_targets(az, el, la.shape[-1], le.shape[-1], VIEW_BIN_SIGMA)
   ce_a = -jnp.mean(jnp.sum(ta * jax.nn.log_softmax(la, -1), -1))
   ce_e = -jnp.mean(jnp.sum(te * jax.nn.log_softmax(le, -1), -1))
