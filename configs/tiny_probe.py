@@ -10,6 +10,8 @@ No argument (or "baseline") is tiny stage 1 itself with the probe's logging. Mod
               where every pixel lies in camera 0's frame
   pose_first  pose, depth (and points) only: the joint, consistency and smoothness weights 0,
               single-joint objects (a first stage before the joint terms)
+  pose_only   pose_first without the depth and point terms: only the camera losses train (the
+              dense heads are then dead code in the step), the cheapest test of the camera path
   curriculum  views within 30° of the first view at step 0, widening linearly to the whole
               hemisphere at step 1800 (60% of the default 3000 steps)
   batch2      2 objects per step
@@ -50,6 +52,11 @@ def _points(c):
 def _pose_first(c):
   c.loss.weights.joint = c.loss.weights.consist = c.loss.weights.smooth = 0.0
   c.data.max_joints = 1
+
+
+def _pose_only(c):
+  _pose_first(c)
+  c.loss.weights.depth = c.loss.weights.points = 0.0
 
 
 def _curriculum(c):
@@ -117,6 +124,7 @@ def _patch8(c):
 MODIFICATIONS = dict(
   points=_points,
   pose_first=_pose_first,
+  pose_only=_pose_only,
   curriculum=_curriculum,
   batch2=_batch2,
   lr1e3=_lr1e3,
@@ -145,6 +153,7 @@ _ORDER = (
   "bins",
   "objpoints",
   "pose_first",
+  "pose_only",
   "batch2",
   "lr1e3",
   "curriculum",

@@ -35,6 +35,8 @@ def test_modifications_change_only_their_part():
   assert (
     b2.data.batch_size * b2.train.eval_batches == base.data.batch_size * base.train.eval_batches
   )
+  po = tiny_probe.get_config("pose_only+points").loss.weights
+  assert (po.pose, po.depth, po.points, po.joint) == (3, 0, 0, 0)
   m = loop.model_config(tiny_probe.get_config("half+stem"))
   assert (m.patch_embed, m.patch_size, m.img_size) == ("conv_stem", 8, 56)
   assert tiny_probe.get_config("objpoints").loss.points.frame == "object"
