@@ -37,16 +37,8 @@ if platform.machine().lower() in ("x86_64", "amd64"):
   # GCC tunes some CPUs (e.g. the znver1 it detects on AMD VMs) for 128-bit vectors; ask for
   # the widest the CPU has (AVX2: 8 floats per register; AVX-512: 16).
   FLAGS.append("-mprefer-vector-width=512")
-# If -march=native is refused (old compiler, unusual CPU), retry with these portable flags.
-FALLBACK_FLAGS = [
-  "-O3",
-  "-std=c++17",
-  "-shared",
-  "-fPIC",
-  "-pthread",
-  "-fno-math-errno",
-  "-fno-trapping-math",
-]
+# If -march=native is refused (old compiler, unusual CPU), retry with the portable ones.
+FALLBACK_FLAGS = [f for f in FLAGS if not f.startswith(("-march=", "-mprefer-vector-width="))]
 
 
 def _cpu_flags() -> str:

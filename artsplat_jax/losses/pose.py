@@ -119,8 +119,7 @@ def pose_bins_loss(preds, batch, cfg=None):
     dict: pose_bins_az, pose_bins_el (mean cross-entropies, nats), pose_bins (their sum).
   """
   del cfg
-  get = lambda name: preds.get(name) if hasattr(preds, "keys") else getattr(preds, name, None)  # noqa: E731
-  la, le = get("view_logits_az"), get("view_logits_el")
+  la, le = field(preds, "view_logits_az"), field(preds, "view_logits_el")
   if la is None or le is None:
     raise ValueError("pose_bins_loss: the model has no viewpoint bins (set model.camera_view_bins)")
   if "object_extrinsics" not in batch:

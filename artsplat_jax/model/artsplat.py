@@ -155,11 +155,12 @@ class ArtSplat(nnx.Module):
     tokens = self.aggregator(flat, num_states=S)  # L × [N, P, 2C]
     ps = cfg.num_special_tokens
 
+    # [T, N, 9] and the last trunk features [N, 2C] (unused, so dropped by XLA, without bins)
+    enc_list, feats = self.camera_head(
+      tokens[-1][:, 0], cfg.camera_iterations, return_features=True
+    )
     view_az = view_el = None
     if cfg.camera_view_bins:
-      enc_list, feats = self.camera_head(
-        tokens[-1][:, 0], cfg.camera_iterations, return_features=True
-      )
       na = cfg.camera_view_bins[0]
       logits = self.view_bins_head(feats).astype(jnp.float32)  # [N, A + E]
       view_az, view_el = logits[:, :na], logits[:, na:]
@@ -169,8 +170,6 @@ class ArtSplat(nnx.Module):
       # its rotation).
       q = wxyz_to_xyzw(rotmat_to_quat(bins_to_rotation(view_az, view_el)))
       enc_list = enc_list.at[-1, :, 3:7].set(q)
-    else:
-      enc_list = self.camera_head(tokens[-1][:, 0], cfg.camera_iterations)  # [T, N, 9]
     enc_object = None
     if cfg.camera_object_frame:
       enc_object = enc_list

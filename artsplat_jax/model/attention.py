@@ -122,6 +122,18 @@ def attention_blocks(
   return gb, bq
 
 
+def _backward_blocks(groups, tq, tk, block_bytes, max_rows, group_bytes):
+  """The backward's (groups per block, rows per block): both budgets / BWD_BUDGET_DIVISOR."""
+  return attention_blocks(
+    groups,
+    tq,
+    tk,
+    max(1, block_bytes // BWD_BUDGET_DIVISOR),
+    max_rows,
+    max(1, group_bytes // BWD_BUDGET_DIVISOR),
+  )
+
+
 # ------------------------------------------------------------------------- blockwise
 def _row_segments(tq: int, bq: int):
   """[(start, rows per block, number of blocks)]: full blocks, then the remainder (if any)."""
@@ -309,14 +321,7 @@ def attention_native(q, k, v, *, max_rows: int = 0):
   B, h, Tq, d = q.shape
   Tk = k.shape[2]
   G = B * h
-  bwd_blocks = attention_blocks(
-    G,
-    Tq,
-    Tk,
-    max(1, DEFAULT_BLOCK_BYTES // BWD_BUDGET_DIVISOR),
-    max_rows,
-    max(1, GROUP_BLOCK_BYTES // BWD_BUDGET_DIVISOR),
-  )
+  bwd_blocks = _backward_blocks(G, Tq, Tk, DEFAULT_BLOCK_BYTES, max_rows, GROUP_BLOCK_BYTES)
   o = _native(q.reshape(G, Tq, d), k.reshape(G, Tk, d), v.reshape(G, Tk, v.shape[-1]), bwd_blocks)
   return o.reshape(B, h, Tq, v.shape[-1])
 
@@ -341,14 +346,7 @@ def attention_blockwise(
   G = B * h
   blocks = (
     attention_blocks(G, Tq, Tk, block_bytes, max_rows, group_bytes),
-    attention_blocks(
-      G,
-      Tq,
-      Tk,
-      max(1, block_bytes // BWD_BUDGET_DIVISOR),
-      max_rows,
-      max(1, group_bytes // BWD_BUDGET_DIVISOR),
-    ),
+    _backward_blocks(G, Tq, Tk, block_bytes, max_rows, group_bytes),
   )
   mg = None
   if mask is not None:
