@@ -45,6 +45,8 @@ def bench_step(args):
   from artsplat_jax.train import sharding as sh
 
   c = tiny_config(args.stage, args.probe)
+  if args.batch:
+    c.data.batch_size = args.batch
   mesh = sh.make_mesh(1, 1, devices=jax.devices()[:1])
   setup = loop.build(c, mesh, lpips_params=loop.load_lpips(c))
   it = data_lib.make_iterator(c.data, "train", process_index=0, process_count=1)
@@ -131,6 +133,7 @@ def main():
   s = sub.add_parser("step")
   s.add_argument("--stage", type=int, default=1, choices=(1, 2))
   s.add_argument("--steps", type=int, default=5)
+  s.add_argument("--batch", type=int, default=0, help="objects per step (0: the config's)")
   s.add_argument(
     "--probe", default=None, help="a configs/tiny_probe.py argument instead of tiny stage --stage"
   )

@@ -33,6 +33,9 @@ No argument (or "baseline") is tiny stage 1 itself with the probe's logging. Mod
               9 × 10°; `model.camera_view_bins`) with their cross-entropy (`pose_bins`,
               weight 1); the object-frame rotation is the predicted bins' (one mode of a
               multimodal answer, where the quaternion regression averages the modes)
+  tokbins     (with bins) the bins read from a spatial flatten of each frame's last-layer patch
+              tokens as well as the camera features (`model.camera_view_bins_readout="tokens"`,
+              heads/view_bins.py): where things sit in the frame is kept as position
   objpoints   the point-map loss in the object frame (`loss.points.frame="object"`, NOCS-style
               canonical coordinates per pixel; with `points`): dense per-pixel supervision of
               the object's orientation in each image
@@ -97,6 +100,10 @@ def _bins(c):
   c.loss.weights.pose_bins = 1.0
 
 
+def _tokbins(c):
+  c.model.overrides["camera_view_bins_readout"] = "tokens"
+
+
 def _objpoints(c):
   c.loss.points.frame = "object"
 
@@ -138,6 +145,7 @@ MODIFICATIONS = dict(
   patch7=_patch7,
   stem=_stem,
   bins=_bins,
+  tokbins=_tokbins,
 )
 # order of application: dims before the modules that read them
 _ORDER = (
@@ -151,6 +159,7 @@ _ORDER = (
   "points",
   "objframe",
   "bins",
+  "tokbins",
   "objpoints",
   "pose_first",
   "pose_only",

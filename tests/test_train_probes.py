@@ -47,6 +47,9 @@ def test_modifications_change_only_their_part():
     o.loss.weights.pose == base.loss.weights.pose
     and not loop.model_config(base).camera_object_frame
   )
+  m = loop.model_config(tiny_probe.get_config("half+stem+objframe+bins+tokbins"))
+  assert m.camera_view_bins == (36, 9) and m.camera_view_bins_readout == "tokens"
+  assert loop.model_config(base).camera_view_bins_readout == "camera"
   with pytest.raises(ValueError, match="unknown modifications"):
     tiny_probe.get_config("points+pointz")
 

@@ -118,3 +118,60 @@ def test_model_with_view_bins_composes_relative_cameras_from_the_bins():
   np.testing.assert_allclose(np.asarray(R_last), np.asarray(R_obj), atol=1e-5)
   # relative to frame 0, frame 0 is the identity
   np.testing.assert_allclose(np.asarray(p.extrinsics[0, 0, :, :3]), np.eye(3), atol=1e-5)
+
+
+def test_token_readout_of_the_bins_sees_where_things_are_in_the_frame():
+  """camera_view_bins_readout="tokens": the logits depend on the frame's patch tokens by
+  position (moving content within the frame changes them even with the camera features fixed),
+  the head is in the camera group, and a grid other than the one it was built for is an error."""
+  from flax import nnx
+
+  from artsplat_jax.geometry import quat_to_rotmat, xyzw_to_wxyz
+  from artsplat_jax.model import ModelConfig, apply, init
+  from artsplat_jax.model.artsplat import group_of
+  from artsplat_jax.model.heads.view_bins import ViewBinsTokenHead
+
+  with pytest.raises(ValueError, match="camera_view_bins_readout"):
+    ModelConfig.tiny(camera_view_bins_readout="tokens")  # needs bins
+  with pytest.raises(ValueError, match="camera_view_bins_readout"):
+    ModelConfig.tiny(
+      camera_object_frame=True, camera_view_bins=(12, 4), camera_view_bins_readout="pixels"
+    )
+  cfg = ModelConfig.tiny(
+    img_size=56,
+    patch_size=8,
+    patch_embed="conv_stem",
+    camera_object_frame=True,
+    camera_view_bins=(12, 4),
+    camera_view_bins_readout="tokens",
+    use_gaussian_head=False,
+    use_joint_head=False,
+  )
+  graphdef, params = init(cfg, seed=0)
+  vb_params = params["view_bins_head"]
+  assert vb_params["spatial"]["weight"].shape == (49 * 16, 256)
+  assert vb_params["out"]["weight"].shape == (256, 16)
+  assert group_of("view_bins_head/spatial/weight", cfg) == "camera"
+  imgs = jnp.asarray(np.random.default_rng(0).uniform(size=(2, 2, 56, 56, 3)).astype(np.float32))
+  p = apply(graphdef, params, imgs)
+  assert p.view_logits_az.shape == (2, 2, 12) and p.view_logits_el.shape == (2, 2, 4)
+  assert np.isfinite(np.asarray(p.view_logits_az)).all()
+  R_last = quat_to_rotmat(xyzw_to_wxyz(p.pose_enc_object_list[-1, ..., 3:7]))
+  np.testing.assert_allclose(
+    np.asarray(R_last),
+    np.asarray(vb.bins_to_rotation(p.view_logits_az, p.view_logits_el)),
+    atol=1e-5,
+  )
+
+  head = ViewBinsTokenHead(8, 4, 5, rngs=nnx.Rngs(0), token_channels=2, hidden=6)
+  rng = np.random.default_rng(1)
+  tok = jnp.asarray(rng.normal(size=(1, 4, 8)).astype(np.float32))
+  feats = jnp.asarray(rng.normal(size=(1, 8)).astype(np.float32))
+  a = head(tok, feats)
+  b = head(tok[:, ::-1], feats)  # the same tokens at other positions
+  # (small init: compare relative to the logits' own size, far above fp32 rounding)
+  assert a.shape == (1, 5) and float(jnp.abs(a - b).max()) > 1e-3 * float(jnp.abs(a).max())
+  g = jax.grad(lambda t: head(t, feats).sum())(tok)
+  assert np.isfinite(np.asarray(g)).all() and float(jnp.abs(g).sum()) > 0
+  with pytest.raises(ValueError, match="patch tokens per frame"):
+    head(tok[:, :3], feats)

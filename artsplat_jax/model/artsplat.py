@@ -36,6 +36,7 @@ from artsplat_jax.model.heads.camera import CameraHead
 from artsplat_jax.model.heads.dpt import activate_depth, activate_points, dpt_head_from_cfg
 from artsplat_jax.model.heads.gaussian import GaussianHead
 from artsplat_jax.model.heads.joint import JointHead
+from artsplat_jax.model.heads.view_bins import ViewBinsTokenHead
 from artsplat_jax.model.layers import AbstractRngs, Linear, NumpyRngs
 
 
@@ -117,17 +118,25 @@ class ArtSplat(nnx.Module):
       param_dtype=cfg.param_dtype,
       remat=cfg.remat,
     )
-    self.view_bins_head = (
-      Linear(
+    view_bins_head = None
+    if cfg.camera_view_bins and cfg.camera_view_bins_readout == "tokens":
+      view_bins_head = ViewBinsTokenHead(
+        cfg.token_dim,
+        (cfg.img_size // cfg.patch_size) ** 2,
+        sum(cfg.camera_view_bins),
+        rngs=rngs,
+        dtype=cfg.head_dtype,
+        param_dtype=cfg.param_dtype,
+      )
+    elif cfg.camera_view_bins:
+      view_bins_head = Linear(
         cfg.token_dim,
         sum(cfg.camera_view_bins),
         rngs=rngs,
         dtype=cfg.head_dtype,
         param_dtype=cfg.param_dtype,
       )
-      if cfg.camera_view_bins
-      else None
-    )
+    self.view_bins_head = view_bins_head
     self.depth_head = dpt_head_from_cfg(cfg, 2, cfg.depth_head_features_2, rngs)
     self.point_head = (
       dpt_head_from_cfg(cfg, 4, cfg.depth_head_features_2, rngs) if cfg.use_point_head else None
@@ -162,7 +171,10 @@ class ArtSplat(nnx.Module):
     view_az = view_el = None
     if cfg.camera_view_bins:
       na = cfg.camera_view_bins[0]
-      logits = self.view_bins_head(feats).astype(jnp.float32)  # [N, A + E]
+      if cfg.camera_view_bins_readout == "tokens":
+        logits = self.view_bins_head(tokens[-1][:, ps:], feats)  # [N, A + E]
+      else:
+        logits = self.view_bins_head(feats).astype(jnp.float32)
       view_az, view_el = logits[:, :na], logits[:, na:]
       # The last iteration's object-frame rotation is the predicted viewpoint's (no gradient:
       # the bins learn from their cross-entropy, `losses.pose_bins_loss`); its translation

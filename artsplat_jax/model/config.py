@@ -79,6 +79,10 @@ class ModelConfig:
   # object-frame rotation of the last iteration is the predicted bins' (a multimodal answer a
   # quaternion regression averages away). A from-scratch tiny-config option (issue 13).
   camera_view_bins: Tuple[int, ...] = ()
+  # What the bins are read from: "camera" (a linear layer on the camera head's features) or
+  # "tokens" (also a spatial read of the frame's last-layer patch tokens, heads/view_bins.py;
+  # fixes the token grid to img_size / patch_size).
+  camera_view_bins_readout: str = "camera"
   # --- DPT heads (depth, point, Gaussian, joint share the layout)
   dpt_features: int = 256
   dpt_out_channels: Tuple[int, int, int, int] = (256, 512, 1024, 1024)
@@ -152,6 +156,18 @@ class ModelConfig:
       bad(
         "camera_view_bins needs (num_azimuth >= 2, num_elevation >= 2) and camera_object_frame,"
         f" got {self.camera_view_bins!r}"
+      )
+    if self.camera_view_bins_readout not in ("camera", "tokens"):
+      bad(
+        "camera_view_bins_readout must be 'camera' or 'tokens', got "
+        f"{self.camera_view_bins_readout!r}"
+      )
+    if self.camera_view_bins_readout == "tokens" and (
+      not self.camera_view_bins or self.img_size % self.patch_size
+    ):
+      bad(
+        "camera_view_bins_readout 'tokens' needs camera_view_bins and img_size divisible by "
+        f"patch_size, got bins {self.camera_view_bins!r}, {self.img_size} / {self.patch_size}"
       )
     if self.patch_embed not in ("conv", "dino", "conv_stem"):
       bad(f"patch_embed must be 'conv', 'dino' or 'conv_stem', got {self.patch_embed!r}")
