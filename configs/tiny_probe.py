@@ -33,6 +33,8 @@ No argument (or "baseline") is tiny stage 1 itself with the probe's logging. Mod
               9 × 10°; `model.camera_view_bins`) with their cross-entropy (`pose_bins`,
               weight 1); the object-frame rotation is the predicted bins' (one mode of a
               multimodal answer, where the quaternion regression averages the modes)
+  widestem    (with stem) conv stem channels 32, 64, 128 (`model.conv_stem_base=32`; default
+              16, 32, 64 at width 128)
   tokbins     (with bins) the bins read from a spatial flatten of each frame's last-layer patch
               tokens as well as the camera features (`model.camera_view_bins_readout="tokens"`,
               heads/view_bins.py): where things sit in the frame is kept as position
@@ -100,6 +102,10 @@ def _bins(c):
   c.loss.weights.pose_bins = 1.0
 
 
+def _widestem(c):
+  c.model.overrides["conv_stem_base"] = 32
+
+
 def _tokbins(c):
   c.model.overrides["camera_view_bins_readout"] = "tokens"
 
@@ -146,6 +152,7 @@ MODIFICATIONS = dict(
   stem=_stem,
   bins=_bins,
   tokbins=_tokbins,
+  widestem=_widestem,
 )
 # order of application: dims before the modules that read them
 _ORDER = (
@@ -156,6 +163,7 @@ _ORDER = (
   "patch8",
   "patch7",
   "stem",
+  "widestem",
   "points",
   "objframe",
   "bins",

@@ -198,3 +198,6 @@ def test_conv_stem_tokens_receptive_field_and_config_check():
   assert float(jnp.abs(g[1]).max()) == 0.0
   with pytest.raises(ValueError, match="power-of-two"):
     ModelConfig.tiny(patch_embed="conv_stem", patch_size=14)
+  wide = ConvStem(8, 3, 128, rngs=nnx.Rngs(0), base=32)
+  assert [c.weight.shape[-1] for c in wide.convs] == [32, 64, 128]
+  assert wide(x).shape == (2, 35, 128)

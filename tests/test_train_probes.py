@@ -50,6 +50,7 @@ def test_modifications_change_only_their_part():
   m = loop.model_config(tiny_probe.get_config("half+stem+objframe+bins+tokbins"))
   assert m.camera_view_bins == (36, 9) and m.camera_view_bins_readout == "tokens"
   assert loop.model_config(base).camera_view_bins_readout == "camera"
+  assert loop.model_config(tiny_probe.get_config("half+stem+widestem")).conv_stem_base == 32
   with pytest.raises(ValueError, match="unknown modifications"):
     tiny_probe.get_config("points+pointz")
 

@@ -42,7 +42,13 @@ class Aggregator(nnx.Module):
       )
     elif cfg.patch_embed == "conv_stem":
       self.patch_embed = ConvStem(
-        cfg.patch_size, 3, C, rngs=rngs, dtype=cfg.dtype, param_dtype=cfg.param_dtype
+        cfg.patch_size,
+        3,
+        C,
+        rngs=rngs,
+        base=cfg.conv_stem_base,
+        dtype=cfg.dtype,
+        param_dtype=cfg.param_dtype,
       )
     else:
       self.patch_embed = DinoV2(

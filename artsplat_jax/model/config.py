@@ -58,6 +58,8 @@ class ModelConfig:
   # "dino" (DINOv2 ViT with registers), "conv" (one linear patch projection) or "conv_stem"
   # (3×3 stride-2 convs, patch a power of two: a from-scratch option of the tiny configs)
   patch_embed: str = "dino"
+  # conv_stem's first-layer channels, doubling per layer (0: embed_dim / 2^k toward embed_dim/2)
+  conv_stem_base: int = 0
   dino_depth: int = 24
   dino_num_heads: int = 16
   dino_mlp_ratio: float = 4.0

@@ -43,7 +43,8 @@ class PatchEmbed(nnx.Module):
 
 class ConvStem(nnx.Module):
   """Early-convolution patch embed: log2(patch) 3×3 stride-2 convs with ReLU (channels
-  `dim`/2^k, doubling toward dim/2, at least 16), then a 1×1 conv to `dim` -> [N, h·w, C] with
+  `dim`/2^k, doubling toward dim/2, at least 16; or `base`, 2·base, 4·base, ... when `base` > 0),
+  then a 1×1 conv to `dim` -> [N, h·w, C] with
   h = H/patch. A from-scratch option of the tiny configs (issue 13): a linear patch projection
   gives a transformer little to recognise or match views with, and early convolutions are the
   known fix for ViTs that learn slowly (Xiao et al. 2021). `patch` must be a power of two;
@@ -57,13 +58,17 @@ class ConvStem(nnx.Module):
     dim: int,
     *,
     rngs: nnx.Rngs,
+    base: int = 0,
     dtype="float32",
     param_dtype="float32",
   ):
     n = int(round(math.log2(patch)))
     if patch < 2 or 2**n != patch:
       raise ValueError(f"ConvStem: patch must be a power of two >= 2, got {patch}")
-    chans = [in_ch] + [max(16, dim // 2 ** (n - i)) for i in range(n)]
+    if base > 0:
+      chans = [in_ch] + [base * 2**i for i in range(n)]
+    else:
+      chans = [in_ch] + [max(16, dim // 2 ** (n - i)) for i in range(n)]
     conv = dict(rngs=rngs, dtype=dtype, param_dtype=param_dtype)
     self.convs = nnx.List(
       [Conv2d(chans[i], chans[i + 1], 3, stride=2, padding=1, **conv) for i in range(n)]
