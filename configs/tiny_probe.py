@@ -16,6 +16,8 @@ No argument (or "baseline") is tiny stage 1 itself with the probe's logging. Mod
               hemisphere at step 1800 (60% of the default 3000 steps)
   batch2      2 objects per step
   lr1e3       peak learning rate 1e-3 (tiny stage 1: 3e-4)
+  ema         validate (and export) an exponential moving average of the parameters, decay
+              0.999 (`optim.ema_decay`, train/optimizer.py); training itself is unchanged
   wide        width 192, 6 heads (camera/CSA heads follow)
   deep        8 alternating-attention layers (DPT reads layers 1, 3, 5, 7)
   dino        a 2-layer DINO-style patch embed (ViT blocks with registers) instead of one conv
@@ -75,6 +77,10 @@ def _batch2(c):
 
 def _lr1e3(c):
   c.optim.lr, c.optim.end_lr = 1e-3, 1e-4
+
+
+def _ema(c):
+  c.optim.ema_decay = 0.999
 
 
 def _wide(c):
@@ -141,6 +147,7 @@ MODIFICATIONS = dict(
   curriculum=_curriculum,
   batch2=_batch2,
   lr1e3=_lr1e3,
+  ema=_ema,
   wide=_wide,
   deep=_deep,
   dino=_dino,
@@ -173,6 +180,7 @@ _ORDER = (
   "pose_only",
   "batch2",
   "lr1e3",
+  "ema",
   "curriculum",
 )
 

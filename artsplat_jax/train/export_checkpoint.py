@@ -39,10 +39,12 @@ def _git_commit() -> str:
 def export(config, workdir, out, step=None, *, extra=None) -> Path:
   """Restore the parameters of `workdir`'s checkpoint `step` (default: latest) into `out`.
 
-  Only the parameters travel (no optimizer state), in float32. Returns the output path.
+  Only the parameters travel (no optimizer state), in float32: their EMA when the run kept one
+  (`optim.ema_decay`). Returns the output path.
   """
   from artsplat_jax import __version__
   from artsplat_jax.train import loop, sharding
+  from artsplat_jax.train import state as state_lib
   from artsplat_jax.train.checkpoint import Checkpointer
 
   workdir = Path(workdir)
@@ -57,7 +59,9 @@ def export(config, workdir, out, step=None, *, extra=None) -> Path:
   setup = loop.build(config, mesh, abstract_only=True)
   state = ckpt.restore_state_only(step, setup.state)
   ckpt.close()
-  out = checkpoint_formats.save_npz(out, setup.model_cfg, jax.device_get(state.params))
+  out = checkpoint_formats.save_npz(
+    out, setup.model_cfg, jax.device_get(state_lib.eval_params(state))
+  )
   stamp = dict(
     artsplat_jax=__version__,
     git_commit=_git_commit(),

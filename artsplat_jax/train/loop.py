@@ -164,7 +164,7 @@ def evaluate(setup: Setup, config, state):
   n = config.train.eval_batches
   for _ in range(n):
     batch = sh.to_global(next(it), setup.mesh)
-    m = to_floats(setup.eval_fn(state.params, batch, setup.lpips_params))
+    m = to_floats(setup.eval_fn(state_lib.eval_params(state), batch, setup.lpips_params))
     acc = m if acc is None else {k: acc[k] + m[k] for k in acc}
   return {k: v / n for k, v in acc.items()}
 
@@ -224,9 +224,10 @@ def run(config, workdir):
     except Exception as e:  # orbax raises assorted errors on a structure mismatch
       raise ValueError(
         f"train.init_from: checkpoint at {src.directory} step {src_step} does not "
-        f"match this config's state (same model and trainable groups?): {e}"
+        f"match this config's state (same model, trainable groups and optim.ema_decay "
+        f"on or off?): {e}"
       ) from None
-    state = state.replace(params=prev.params)
+    state = state.replace(params=state_lib.eval_params(prev))
     src.close()
     print(f"[train] initialised parameters from {src.directory} step {src_step}", flush=True)
 

@@ -9,9 +9,18 @@ XLA can drop their computation.
 
 Schedule: linear warm-up from 0 to `lr` over `warmup_steps`, cosine decay to `end_lr` at
 `total_steps`.
+
+Optional `ema_decay` > 0 (a from-scratch option of the tiny probes, off everywhere else): the
+chain's last link keeps an exponential moving average of the parameters after each update
+(`ema_params`); it passes the updates through unchanged, so training is the same with or without
+it, and validation, export and warm starts read the average (`eval_params`). Batch-1 training at
+a high learning rate jitters from step to step; the average is what a checkpoint should hold.
 """
 
+from typing import Any, NamedTuple
+
 import jax
+import jax.numpy as jnp
 import optax
 
 FROZEN = "frozen"
@@ -48,11 +57,54 @@ def optimizer_labels(groups, trainable_groups, lr_mult, known_groups):
   )
 
 
+class EmaState(NamedTuple):
+  """count int32 [] updates averaged; ema: a parameter-shaped pytree (fp32 as the params)."""
+
+  count: jnp.ndarray
+  ema: Any
+
+
+def ema_params(decay: float) -> optax.GradientTransformation:
+  """EMA of params + updates, with the usual warm-up decay min(decay, (1 + n) / (10 + n)) so the
+  first steps do not average in the initialisation. Updates pass through unchanged."""
+  if not 0.0 < decay < 1.0:
+    raise ValueError(f"optim.ema_decay must be in (0, 1), got {decay}")
+
+  def init(params):
+    return EmaState(jnp.zeros((), jnp.int32), jax.tree.map(jnp.asarray, params))
+
+  def update(updates, state, params=None):
+    if params is None:
+      raise ValueError("ema_params needs params (tx.update(grads, state, params))")
+    n = state.count.astype(jnp.float32)
+    d = jnp.minimum(decay, (1.0 + n) / (10.0 + n))
+    ema = jax.tree.map(
+      lambda e, p, u: (d * e + (1.0 - d) * (p + u)).astype(e.dtype), state.ema, params, updates
+    )
+    return updates, EmaState(state.count + 1, ema)
+
+  return optax.GradientTransformation(init, update)
+
+
+def find_ema(opt_state):
+  """The EmaState inside an optimizer state from `make_optimizer`, or None."""
+  for s in jax.tree.leaves(opt_state, is_leaf=lambda x: isinstance(x, EmaState)):
+    if isinstance(s, EmaState):
+      return s
+  return None
+
+
+def eval_params(params, opt_state):
+  """The parameters to evaluate / export: the EMA when the optimizer keeps one, else params."""
+  s = find_ema(opt_state)
+  return params if s is None else s.ema
+
+
 def make_optimizer(cfg, labels):
   """The full gradient transformation for a labels pytree from `optimizer_labels`.
 
   cfg: optim ConfigDict (lr, end_lr, warmup_steps, total_steps, b1, b2, weight_decay, clip_norm,
-  mu_dtype). Returns optax.GradientTransformation.
+  mu_dtype, optional ema_decay). Returns optax.GradientTransformation.
   """
   sched = lr_schedule(cfg)
   names = sorted(set(jax.tree.leaves(labels)))
@@ -73,6 +125,11 @@ def make_optimizer(cfg, labels):
   zero_frozen = optax.partition(
     {n: (optax.set_to_zero() if n == FROZEN else optax.identity()) for n in names}, labels
   )
-  return optax.chain(
-    zero_frozen, optax.clip_by_global_norm(cfg.clip_norm), optax.partition(transforms, labels)
-  )
+  links = [
+    zero_frozen,
+    optax.clip_by_global_norm(cfg.clip_norm),
+    optax.partition(transforms, labels),
+  ]
+  if cfg.get("ema_decay", 0.0):
+    links.append(ema_params(float(cfg.ema_decay)))
+  return optax.chain(*links)

@@ -42,3 +42,11 @@ def create(params, tx, seed: int) -> TrainState:
 def abstract(state):
   """ShapeDtypeStructs (with the arrays' shardings) of a concrete state: restore target."""
   return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding), state)
+
+
+def eval_params(state: TrainState):
+  """What validation, export and warm starts read: the parameters' EMA when the optimizer keeps
+  one (`optim.ema_decay`), else the parameters."""
+  from artsplat_jax.train.optimizer import eval_params as from_opt
+
+  return from_opt(state.params, state.opt_state)
