@@ -88,6 +88,12 @@ def per_frame(setup, config, state):
       if o is not None:
         obj.append(np.degrees(np.asarray(o)))
   _describe("relative to frame 0", np.concatenate(rel))
+  first = min(10, len(rel))
+  print(
+    f"  mean over the first {first} examples (the training-time check's): "
+    f"{np.concatenate(rel[:first]).mean():.1f}°, over the rest: "
+    + (f"{np.concatenate(rel[first:]).mean():.1f}°" if len(rel) > first else "–")
+  )
   if obj:
     _describe("object frame", np.concatenate(obj))
 
