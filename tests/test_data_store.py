@@ -95,6 +95,38 @@ def test_build_resume_and_single_frame_access(tmp_path, monkeypatch):
   assert (rec.dir / "frames.bin").stat().st_mtime_ns == mtime
 
 
+def test_train_extra_grows_the_train_split_in_place(tmp_path):
+  """--train-extra appends train objects after the test split's indices: every existing object
+  (val and test included) keeps its name, seed and files; the extras are new objects."""
+  base = build.make_jobs(
+    build.parse_args(["--out", "x", "--train", "2", "--val", "1", "--test", "1"])
+  )
+  more = build.make_jobs(
+    build.parse_args(
+      ["--out", "x", "--train", "2", "--val", "1", "--test", "1", "--train-extra", "2"]
+    )
+  )
+  assert more[: len(base)] == base
+  extra = more[len(base) :]
+  assert [j["split"] for j in extra] == ["train", "train"]
+  assert not {j["name"] for j in extra} & {j["name"] for j in base}
+  assert len({j["seed"] for j in more}) == len(more)
+
+  assert _build(tmp_path)[0] == 0
+  root = tmp_path / "ds"
+  before = store.read_manifest(root)["splits"]
+  mtimes = {
+    n: (root / "objects" / n / "frames.bin").stat().st_mtime_ns for v in before.values() for n in v
+  }
+  assert _build(tmp_path, "--train-extra", "1")[0] == 0
+  after = store.read_manifest(root)["splits"]
+  assert after["val"] == before["val"] and after["test"] == before["test"]
+  assert after["train"][:2] == before["train"] and len(after["train"]) == 3
+  for n, t in mtimes.items():  # nothing existing was rebuilt
+    assert (root / "objects" / n / "frames.bin").stat().st_mtime_ns == t
+  assert store.ObjectRecord(root, after["train"][2]).num_states == 3
+
+
 def test_broken_object_is_reported_and_skipped(tmp_path):
   pm = tmp_path / "pm"
   (pm / "bad1").mkdir(parents=True)

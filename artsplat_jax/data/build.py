@@ -2,6 +2,9 @@
 
     python -m artsplat_jax.data.build --out /work/data_cache/proc112 --size 112 \
         --train 300 --val 20 --test 40 --workers 2
+    # later: 1700 more train objects in the same store (the existing 360 are kept as they are)
+    python -m artsplat_jax.data.build --out /work/data_cache/proc112 --size 112 \
+        --train 300 --val 20 --test 40 --train-extra 1700 --workers 2
 
 Splits are by object. train/val objects get the training layout (App. A: `--states` states x
 `--views` views, default 16 x 48); test objects the evaluation layout (App. C: 2 states x
@@ -193,7 +196,15 @@ def make_jobs(args) -> list[dict]:
     if c not in CATEGORIES:
       raise ValueError(f"build: unknown category {c!r}; choose from {CATEGORIES}")
   offset = 0
-  for split, n in (("train", args.train), ("val", args.val), ("test", args.test)):
+  # --train-extra objects take the global indices after the test split's, so a store grows its
+  # train split in place (resume) while every existing object, val and test included, keeps
+  # its name, seed and cameras.
+  for split, n in (
+    ("train", args.train),
+    ("val", args.val),
+    ("test", args.test),
+    ("train", args.train_extra),
+  ):
     for i in range(n):
       gi = offset + i  # global index: disjoint seeds across splits
       cat = cats[gi % len(cats)]
@@ -277,6 +288,13 @@ def parse_args(argv=None):
   p.add_argument("--max-joints", type=int, default=7)
   p.add_argument("--workers", type=int, default=max(1, mp.cpu_count()))
   p.add_argument("--seed", type=int, default=0)
+  p.add_argument(
+    "--train-extra",
+    type=int,
+    default=0,
+    help="more train objects after the test split's indices: grows an existing store's train "
+    "split (same --train/--val/--test/--seed) without changing any existing object",
+  )
   p.add_argument("--no-progress", action="store_true")
   p.add_argument(
     "--supersample",
