@@ -78,12 +78,13 @@ def per_frame(setup, config, state):
       )
     return rel, obj
 
+  params = state_lib.eval_params(state)  # the EMA when the run keeps one, as evaluation
   it = data_lib.make_iterator(config.data, "val")
   rel, obj = [], []
   for _ in range(config.train.eval_batches):
     batch = next(it)
     for b in range(batch["images"].shape[0]):
-      r, o = errors(state.params, jax.tree.map(lambda x: x[b], batch))
+      r, o = errors(params, jax.tree.map(lambda x: x[b], batch))
       rel.append(np.degrees(np.asarray(r)))
       if o is not None:
         obj.append(np.degrees(np.asarray(o)))
