@@ -88,12 +88,13 @@ def test_loss_prefers_the_right_bins_and_names_what_is_missing():
     pose_bins_loss(_P(ta, te), {})
 
 
-def test_model_with_view_bins_composes_relative_cameras_from_the_bins():
+def _bins_model_run(**overrides):
+  """The tiny 56² conv-stem model with (12, 4) viewpoint bins and `overrides`, run on 2 × 2
+  random frames; checks what every readout must give (logit shapes, the last object-frame
+  rotation equal to the bins' look-at rotation) and returns (cfg, params, predictions)."""
+  from artsplat_jax.geometry import quat_to_rotmat, xyzw_to_wxyz
   from artsplat_jax.model import ModelConfig, apply, init
-  from artsplat_jax.model.config import ModelConfig as MC
 
-  with pytest.raises(ValueError, match="camera_view_bins"):
-    MC.tiny(camera_view_bins=(36, 9))  # needs camera_object_frame
   cfg = ModelConfig.tiny(
     img_size=56,
     patch_size=8,
@@ -102,20 +103,27 @@ def test_model_with_view_bins_composes_relative_cameras_from_the_bins():
     camera_view_bins=(12, 4),
     use_gaussian_head=False,
     use_joint_head=False,
+    **overrides,
   )
   graphdef, params = init(cfg, seed=0)
-  assert params["view_bins_head"]["weight"].shape == (cfg.token_dim, 16)
-  from artsplat_jax.model.artsplat import group_of
-
-  assert group_of("view_bins_head/weight", cfg) == "camera"  # trained with the camera head
   imgs = jnp.asarray(np.random.default_rng(0).uniform(size=(2, 2, 56, 56, 3)).astype(np.float32))
   p = apply(graphdef, params, imgs)
   assert p.view_logits_az.shape == (2, 2, 12) and p.view_logits_el.shape == (2, 2, 4)
   R_obj = vb.bins_to_rotation(p.view_logits_az, p.view_logits_el)  # [S, V, 3, 3]
-  from artsplat_jax.geometry import quat_to_rotmat, xyzw_to_wxyz
-
   R_last = quat_to_rotmat(xyzw_to_wxyz(p.pose_enc_object_list[-1, ..., 3:7]))
   np.testing.assert_allclose(np.asarray(R_last), np.asarray(R_obj), atol=1e-5)
+  return cfg, params, p
+
+
+def test_model_with_view_bins_composes_relative_cameras_from_the_bins():
+  from artsplat_jax.model.artsplat import group_of
+  from artsplat_jax.model.config import ModelConfig as MC
+
+  with pytest.raises(ValueError, match="camera_view_bins"):
+    MC.tiny(camera_view_bins=(36, 9))  # needs camera_object_frame
+  cfg, params, p = _bins_model_run()
+  assert params["view_bins_head"]["weight"].shape == (cfg.token_dim, 16)
+  assert group_of("view_bins_head/weight", cfg) == "camera"  # trained with the camera head
   # relative to frame 0, frame 0 is the identity
   np.testing.assert_allclose(np.asarray(p.extrinsics[0, 0, :, :3]), np.eye(3), atol=1e-5)
 
@@ -126,8 +134,7 @@ def test_token_readout_of_the_bins_sees_where_things_are_in_the_frame():
   the head is in the camera group, and a grid other than the one it was built for is an error."""
   from flax import nnx
 
-  from artsplat_jax.geometry import quat_to_rotmat, xyzw_to_wxyz
-  from artsplat_jax.model import ModelConfig, apply, init
+  from artsplat_jax.model import ModelConfig
   from artsplat_jax.model.artsplat import group_of
   from artsplat_jax.model.heads.view_bins import ViewBinsTokenHead
 
@@ -137,31 +144,12 @@ def test_token_readout_of_the_bins_sees_where_things_are_in_the_frame():
     ModelConfig.tiny(
       camera_object_frame=True, camera_view_bins=(12, 4), camera_view_bins_readout="pixels"
     )
-  cfg = ModelConfig.tiny(
-    img_size=56,
-    patch_size=8,
-    patch_embed="conv_stem",
-    camera_object_frame=True,
-    camera_view_bins=(12, 4),
-    camera_view_bins_readout="tokens",
-    use_gaussian_head=False,
-    use_joint_head=False,
-  )
-  graphdef, params = init(cfg, seed=0)
+  cfg, params, p = _bins_model_run(camera_view_bins_readout="tokens")
   vb_params = params["view_bins_head"]
   assert vb_params["spatial"]["weight"].shape == (49 * 16, 256)
   assert vb_params["out"]["weight"].shape == (256, 16)
   assert group_of("view_bins_head/spatial/weight", cfg) == "camera"
-  imgs = jnp.asarray(np.random.default_rng(0).uniform(size=(2, 2, 56, 56, 3)).astype(np.float32))
-  p = apply(graphdef, params, imgs)
-  assert p.view_logits_az.shape == (2, 2, 12) and p.view_logits_el.shape == (2, 2, 4)
   assert np.isfinite(np.asarray(p.view_logits_az)).all()
-  R_last = quat_to_rotmat(xyzw_to_wxyz(p.pose_enc_object_list[-1, ..., 3:7]))
-  np.testing.assert_allclose(
-    np.asarray(R_last),
-    np.asarray(vb.bins_to_rotation(p.view_logits_az, p.view_logits_el)),
-    atol=1e-5,
-  )
 
   head = ViewBinsTokenHead(8, 4, 5, rngs=nnx.Rngs(0), token_channels=2, hidden=6)
   rng = np.random.default_rng(1)

@@ -119,23 +119,14 @@ class ArtSplat(nnx.Module):
       remat=cfg.remat,
     )
     view_bins_head = None
-    if cfg.camera_view_bins and cfg.camera_view_bins_readout == "tokens":
-      view_bins_head = ViewBinsTokenHead(
-        cfg.token_dim,
-        (cfg.img_size // cfg.patch_size) ** 2,
-        sum(cfg.camera_view_bins),
-        rngs=rngs,
-        dtype=cfg.head_dtype,
-        param_dtype=cfg.param_dtype,
-      )
-    elif cfg.camera_view_bins:
-      view_bins_head = Linear(
-        cfg.token_dim,
-        sum(cfg.camera_view_bins),
-        rngs=rngs,
-        dtype=cfg.head_dtype,
-        param_dtype=cfg.param_dtype,
-      )
+    if cfg.camera_view_bins:
+      kw = dict(rngs=rngs, dtype=cfg.head_dtype, param_dtype=cfg.param_dtype)
+      nb = sum(cfg.camera_view_bins)
+      if cfg.camera_view_bins_readout == "tokens":
+        grid = (cfg.img_size // cfg.patch_size) ** 2
+        view_bins_head = ViewBinsTokenHead(cfg.token_dim, grid, nb, **kw)
+      else:
+        view_bins_head = Linear(cfg.token_dim, nb, **kw)
     self.view_bins_head = view_bins_head
     self.depth_head = dpt_head_from_cfg(cfg, 2, cfg.depth_head_features_2, rngs)
     self.point_head = (
@@ -172,9 +163,9 @@ class ArtSplat(nnx.Module):
     if cfg.camera_view_bins:
       na = cfg.camera_view_bins[0]
       if cfg.camera_view_bins_readout == "tokens":
-        logits = self.view_bins_head(tokens[-1][:, ps:], feats)  # [N, A + E]
+        logits = self.view_bins_head(tokens[-1][:, ps:], feats)  # [N, A + E], fp32
       else:
-        logits = self.view_bins_head(feats).astype(jnp.float32)
+        logits = self.view_bins_head(feats).astype(jnp.float32)  # [N, A + E]
       view_az, view_el = logits[:, :na], logits[:, na:]
       # The last iteration's object-frame rotation is the predicted viewpoint's (no gradient:
       # the bins learn from their cross-entropy, `losses.pose_bins_loss`); its translation

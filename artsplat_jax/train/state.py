@@ -16,6 +16,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from artsplat_jax.train import optimizer
+
 
 @struct.dataclass
 class TrainState:
@@ -47,6 +49,4 @@ def abstract(state):
 def eval_params(state: TrainState):
   """What validation, export and warm starts read: the parameters' EMA when the optimizer keeps
   one (`optim.ema_decay`), else the parameters."""
-  from artsplat_jax.train.optimizer import eval_params as from_opt
-
-  return from_opt(state.params, state.opt_state)
+  return optimizer.eval_params(state.params, state.opt_state)

@@ -36,6 +36,8 @@ def main():
   ap.add_argument("--per-frame", action="store_true", help="error distribution over frames")
   args = ap.parse_args()
   config = tiny_probe.get_config(args.mods)
+  # examples of the probe's own training-time check (eval_batches × batch size, before --batches)
+  check_examples = config.train.eval_batches * config.data.batch_size
   config.data.root = args.root
   config.train.eval_batches = args.batches
   mesh = sh.make_mesh(config.mesh.data, config.mesh.fsdp)
@@ -49,7 +51,7 @@ def main():
   for k in sorted(m):
     print(f"  {k} = {m[k]:.4g}")
   if args.per_frame:
-    per_frame(setup, config, state)
+    per_frame(setup, config, state, check_examples)
 
 
 def _describe(name, err):
@@ -61,8 +63,9 @@ def _describe(name, err):
   )
 
 
-def per_frame(setup, config, state):
-  """Distribution of per-frame rotation errors over the same validation examples."""
+def per_frame(setup, config, state, check_examples):
+  """Distribution of per-frame rotation errors over the same validation examples; the first
+  `check_examples` are the training-time check's."""
 
   @jax.jit
   def errors(params, ex):
@@ -89,7 +92,7 @@ def per_frame(setup, config, state):
       if o is not None:
         obj.append(np.degrees(np.asarray(o)))
   _describe("relative to frame 0", np.concatenate(rel))
-  first = min(10, len(rel))
+  first = min(check_examples, len(rel))
   print(
     f"  mean over the first {first} examples (the training-time check's): "
     f"{np.concatenate(rel[:first]).mean():.1f}°, over the rest: "
