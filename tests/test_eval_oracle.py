@@ -109,9 +109,43 @@ def test_oracle_discs_tile_a_plane_without_holes_or_spill():
       assert a[ring].mean() < spill, (v, a[ring].mean())  # spill
 
 
-def test_oracle_recovers_the_joints_of_a_multi_part_object(tmp_path):
-  root = _build(tmp_path / "ds", 1, 56, categories="chest_of_drawers")
-  ex = load_eval_example(root, 0)
+@pytest.fixture(scope="module")
+def drawers(tmp_path_factory):
+  """One chest of drawers (several parts) in the eval layout at 56²."""
+  return load_eval_example(
+    _build(tmp_path_factory.mktemp("drawers") / "ds", 1, 56, categories="chest_of_drawers"), 0
+  )
+
+
+def test_renders_at_gt_cameras_take_the_examples_frame_size(drawers):
+  # A model run at a lower resolution than the dataset (predict.fit_to_model) gives a
+  # Reconstruction whose own image size is the model's; the GT cameras' intrinsics are in the
+  # example's pixels, so target renders and the fused surfaces must use the example's size.
+  import dataclasses
+
+  from artsplat_jax.eval.protocol import appearance_metrics, geometry_metrics
+  from artsplat_jax.infer.articulate_recon import articulate_to
+
+  recon, eps = _oracle(drawers)
+  small = dataclasses.replace(recon, height=recon.height // 2, width=recon.width // 2)
+  posed = [articulate_to(recon, float(s)) for s in range(2)]
+  full = appearance_metrics(recon, drawers, posed, eps)
+  half = appearance_metrics(small, drawers, posed, eps)
+  assert full["psnr"] > 15.0  # a real render (blank white: 6.6 dB)
+  assert half["psnr_per_view"] == full["psnr_per_view"] and half["ssim"] == full["ssim"]
+  from artsplat_jax.data.example import gt_part_meshes
+  from artsplat_jax.eval.protocol import match_to_gt
+
+  gts, matching = match_to_gt(recon, drawers)
+  cfg = EvalConfig(n_points=2000, tsdf_resolution=32)
+  kw = dict(gt_meshes=lambda s: gt_part_meshes(drawers, s))
+  a = geometry_metrics(recon, drawers, posed, gts, matching, cfg, eps, **kw)
+  b = geometry_metrics(small, drawers, posed, gts, matching, cfg, eps, **kw)
+  assert a == b and np.isfinite(a["cd_w"])
+
+
+def test_oracle_recovers_the_joints_of_a_multi_part_object(drawers):
+  ex = drawers
   recon, _ = _oracle(ex)
   n_gt = int(np.sum(ex["part_valid"][1:] & (ex["joint_type"][1:] > 0)))
   assert n_gt >= 2

@@ -93,3 +93,30 @@ def test_much_smaller_images_warn(tiny):
   with warnings.catch_warnings():
     warnings.simplefilter("error")
     P.check_images(np.full((2, 2, 28, 28, 3), 0.5, np.float32), cfg)  # half: no warning
+
+
+def test_images_at_a_multiple_of_the_model_resolution_are_box_filtered_to_it(tiny):
+  # The 56² tiny probes train on the 112² store downsampled by 2 (data.downsample); evaluation
+  # and the demo hand them 112² frames, which must reach the model as training saw them.
+  _, _, path = tiny
+  m = P.load_model(path)
+  rng = np.random.default_rng(2)
+  big = rng.uniform(size=(2, 2, 112, 112, 3)).astype(np.float32)
+  masks = rng.uniform(size=(2, 2, 112, 112)) > 0.2
+  small = big.reshape(2, 2, 56, 2, 56, 2, 3).mean(axis=(3, 5))
+  small_masks = masks.reshape(2, 2, 56, 2, 56, 2).all(axis=(3, 5))
+  got, got_masks, k = P.fit_to_model(big, m.cfg, masks)
+  assert k == 2
+  np.testing.assert_allclose(got, small, atol=1e-6)
+  np.testing.assert_array_equal(got_masks, small_masks)
+  a, _ = P.reconstruct_images(m, big, masks=masks)
+  b, _ = P.reconstruct_images(m, small, masks=small_masks)
+  assert (a.height, a.width) == (56, 56) and a.num_gaussians == b.num_gaussians > 0
+  np.testing.assert_allclose(a.means, b.means, rtol=1e-4, atol=1e-5)
+  # at the model's size, or at a size that is not a multiple of it: unchanged
+  for shape in ((2, 2, 56, 56, 3), (2, 2, 84, 84, 3)):
+    x = rng.uniform(size=shape).astype(np.float32)
+    same, none, k = P.fit_to_model(x, m.cfg)
+    assert k == 1 and same is x and none is None
+  with pytest.raises(ValueError, match="masks must be"):
+    P.reconstruct_images(m, big, masks=masks[..., :56])

@@ -88,11 +88,25 @@ def gt_joints(example: dict) -> list:
   return out
 
 
+def _frame_size(example: dict) -> tuple[int, int]:
+  """(H, W) of the example's frames: the GT cameras' intrinsics are in these pixels, so renders
+  at GT cameras take this size (not the reconstruction's, which is the model's input size and
+  differs when the model runs at a lower resolution, `predict.fit_to_model`)."""
+  h, w = np.shape(example["target_images"])[-3:-1]
+  if np.shape(example["images"])[-3:-1] != (h, w):
+    raise ValueError(
+      f"eval example: input frames {np.shape(example['images'])[-3:-1]} and target frames "
+      f"{(h, w)} differ in size"
+    )
+  return int(h), int(w)
+
+
 def _part_points(
   recon: Reconstruction, g: Gaussians, state: int, cams, cfg: EvalConfig, eps2d: float, rng
 ) -> list:
-  """Surface samples [n, 3] per link (0 = base, k = part k) of the Gaussians g at `state`."""
-  ext, Ks = cams
+  """Surface samples [n, 3] per link (0 = base, k = part k) of the Gaussians g at `state`;
+  cams = (extrinsics [N, 3, 4], intrinsics [N, 3, 3], (H, W)) of the GT frames to fuse."""
+  ext, Ks, (h, w) = cams
   out = []
   for k in range(len(recon.parts) + 1):
     sel = recon.part == k
@@ -101,7 +115,7 @@ def _part_points(
       continue
     gk = g.take(sel)
     if cfg.meshing == "tsdf":
-      r = render_gaussians(gk, ext, Ks, recon.height, recon.width, eps2d=eps2d)
+      r = render_gaussians(gk, ext, Ks, h, w, eps2d=eps2d)
       depth = np.where(r["alpha"] > 0.5, r["depth"], 0.0)
       lo, hi = gk.means.min(0), gk.means.max(0)
       pad = 0.1 * (hi - lo) + 1e-3
@@ -184,9 +198,10 @@ def appearance_metrics(recon: Reconstruction, example: dict, posed: list, eps2d:
   """PSNR / SSIM of renders at every state's target views (posed[s]: the Gaussians at state
   s), `psnr_seen` over the target pixels an input view sees, and the per-view PSNRs."""
   ps, ss, pseen = [], [], []
+  h, w = _frame_size(example)
   for s, g in enumerate(posed):
     text, tK = example["target_extrinsics"][s], example["target_intrinsics"][s]
-    r = render_gaussians(g, text, tK, recon.height, recon.width, eps2d=eps2d)
+    r = render_gaussians(g, text, tK, h, w, eps2d=eps2d)
     ps += psnr(r["color"], example["target_images"][s]).tolist()
     ss += ssim(r["color"], example["target_images"][s]).tolist()
     if "target_depth" in example:
@@ -230,6 +245,7 @@ def geometry_metrics(
     cams = (
       np.concatenate([example["extrinsics"][s], text]),
       np.concatenate([example["intrinsics"][s], tK]),
+      _frame_size(example),
     )
     pred_pts = _part_points(recon, g, s, cams, cfg, eps2d, rng)
     gt_m = gt_meshes(s)

@@ -29,6 +29,7 @@ __all__ = [
   "save_model",
   "model_resolution",
   "check_images",
+  "fit_to_model",
   "predict",
   "reconstruct",
   "reconstruct_images",
@@ -138,6 +139,33 @@ def check_images(images, cfg=None, warn_small: bool = True) -> np.ndarray:
   return arr
 
 
+def fit_to_model(images, cfg, masks=None):
+  """Bring images [S, V, H, W, 3] that are an integer multiple k > 1 of the model's resolution
+  (`model_resolution`) down to it by the k x k box filter that training's `data.downsample`
+  uses (`data.resample`), so a model trained on a store downsampled by k (e.g. the 56² tiny
+  probes on the 112² store) sees its training resolution. Masks [S, V, H, W] bool (optional)
+  keep a coarse pixel where its whole block is kept. Anything else is returned unchanged.
+
+  Returns (images, masks, k) with k = 1 when nothing changed.
+  """
+  imgs = np.asarray(images, np.float32)
+  if imgs.ndim != 5:
+    return images, masks, 1  # predict's checks name the problem
+  res = model_resolution(cfg)
+  h, w = imgs.shape[-3:-1]
+  k = w // res if w > res and w % res == 0 else 1
+  if k == 1 or h % k:
+    return images, masks, 1
+  lead = imgs.shape[:-3]
+  imgs = imgs.reshape(lead + (h // k, k, w // k, k, 3)).mean(axis=(-4, -2))
+  if masks is not None:
+    m = np.asarray(masks, bool)
+    if m.shape != lead + (h, w):
+      raise ValueError(f"fit_to_model: masks must be {lead + (h, w)}, got {m.shape}")
+    masks = m.reshape(lead + (h // k, k, w // k, k)).all(axis=(-3, -1))
+  return imgs.astype(np.float32), masks, k
+
+
 def predict(model: LoadedModel, images) -> object:
   """Jitted forward on images [S, V, H, W, 3] float in [0, 1] -> model.Predictions (device
   arrays).
@@ -217,17 +245,17 @@ def reconstruct_images(
   """images [S, V, H, W, 3] -> (Reconstruction, Predictions); timings in recon.timings
   (forward includes compilation on the first call).
 
+  Images an integer multiple of the model's resolution are box-filtered down to it first
+  (`fit_to_model`, masks with them): the Reconstruction's cameras and image size are then the
+  model's (renders at other cameras take their own size).
+
   Only object pixels make Gaussians: `masks` [S, V, H, W] bool if given, else (with
   remove_background) `background.foreground_masks(images)` (the plain backdrop connected to
   the image border is dropped); remove_background=False keeps every pixel.
   """
   from artsplat_jax.infer.background import foreground_masks
 
-  t0 = time.perf_counter()
-  preds = predict(model, images)
-  jax.block_until_ready(preds.joint_map)
-  t1 = time.perf_counter()
-  imgs = np.asarray(images, np.float32)
+  imgs = check_images(images, model.cfg, warn_small=False)  # before any reshaping
   if masks is not None:
     masks = np.asarray(masks, bool)
     if masks.shape != imgs.shape[:-1]:
@@ -235,7 +263,12 @@ def reconstruct_images(
         f"reconstruct_images: masks must be {imgs.shape[:-1]} (one per "
         f"image pixel), got {masks.shape}"
       )
-  elif remove_background:
+  imgs, masks, _ = fit_to_model(imgs, model.cfg, masks)
+  t0 = time.perf_counter()
+  preds = predict(model, imgs)
+  jax.block_until_ready(preds.joint_map)
+  t1 = time.perf_counter()
+  if masks is None and remove_background:
     masks = foreground_masks(imgs)
   recon = reconstruct(preds, model.cfg.sh_degree, config, valid=masks)
   recon.timings["forward"] = t1 - t0
