@@ -5,6 +5,8 @@
   JAX_PLATFORMS=cpu python benchmarks/train.py step --stage 2 --steps 3
   # a learning probe's step (configs/tiny_probe.py modifications), e.g. the 56² pose stage
   JAX_PLATFORMS=cpu python benchmarks/train.py step --probe half+points+pose_first --steps 5
+  # any experiment config of configs/ as MODULE:ARG, e.g. the long run's render stage
+  JAX_PLATFORMS=cpu python benchmarks/train.py step --config tiny_long:render --steps 3
   # full config: compile-only per-device memory of the train step on 8 simulated devices
   XLA_FLAGS=--xla_force_host_platform_device_count=8 JAX_PLATFORMS=cpu \
       python benchmarks/train.py memory --stage 1 --data 1 --fsdp 8 --batch 8
@@ -23,11 +25,20 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def tiny_config(stage, probe=None):
+def tiny_config(stage, probe=None, config=None):
+  """The step's config: tiny stage `stage`, a tiny_probe argument `probe`, or `config`
+  "MODULE:ARG" (configs/MODULE.py's get_config(ARG)); probes and configs on synthetic data at
+  their own frame size."""
+  import importlib
+
   from configs import tiny_probe, tiny_stage1, tiny_stage2
 
-  if probe is not None:
-    c = tiny_probe.get_config(probe)
+  if probe is not None or config is not None:
+    if config is not None:
+      mod, _, arg = config.partition(":")
+      c = importlib.import_module(f"configs.{mod}").get_config(arg or None)
+    else:
+      c = tiny_probe.get_config(probe)
     c.data.kind = "synthetic"  # the step alone, at the probe's size (data.height)
     c.data.view_curriculum = c.data.max_joints = None
     c.data.downsample = 1
@@ -44,7 +55,9 @@ def bench_step(args):
   from artsplat_jax.train import loop
   from artsplat_jax.train import sharding as sh
 
-  c = tiny_config(args.stage, args.probe)
+  if args.probe and args.config:
+    raise SystemExit("benchmarks/train.py step: give --probe or --config, not both")
+  c = tiny_config(args.stage, args.probe, args.config)
   if args.batch:
     c.data.batch_size = args.batch
   mesh = sh.make_mesh(1, 1, devices=jax.devices()[:1])
@@ -68,6 +81,7 @@ def bench_step(args):
     bench="tiny_step",
     stage=args.stage,
     probe=args.probe,
+    config=args.config,
     size=int(c.data.height),
     batch=int(c.data.batch_size),
     compile_s=round(compile_s, 1),
@@ -137,6 +151,7 @@ def main():
   s.add_argument(
     "--probe", default=None, help="a configs/tiny_probe.py argument instead of tiny stage --stage"
   )
+  s.add_argument("--config", default=None, help="MODULE:ARG, a config of configs/ instead")
   m = sub.add_parser("memory")
   m.add_argument("--stage", type=int, default=1, choices=(1, 2))
   m.add_argument("--data", type=int, default=1)

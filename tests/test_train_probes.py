@@ -104,3 +104,35 @@ def test_probe_table_reads_curves(tmp_path, capsys):
   probes.main([str(run)])
   out = capsys.readouterr().out
   assert "| p1 | 200 |" in out and "40.0" in out and "100.0" in out
+
+
+def test_long_run_stages_share_the_chosen_model_and_add_their_losses():
+  from configs import tiny_long
+
+  pose, dense, render = (tiny_long.get_config(s) for s in tiny_long.STAGES)
+  chosen = tiny_probe.get_config(tiny_long.CHOSEN + "+pose_only")
+  assert pose.loss.to_dict() == chosen.loss.to_dict() and pose.optim.lr == chosen.optim.lr
+  assert pose.data.max_joints == 1 and dense.data.max_joints is None
+  # one architecture and one EMA setting: each stage starts from the previous one's EMA
+  m = loop.model_config(pose)
+  assert loop.model_config(dense) == m == loop.model_config(render)
+  assert pose.optim.ema_decay == dense.optim.ema_decay == render.optim.ema_decay == 0.999
+  assert (m.img_size, m.camera_view_bins_readout, m.conv_stem_base) == (56, "tokens", 32)
+  s1 = tiny_stage1.get_config().loss.weights
+  for c, rgb in ((dense, 0.0), (render, 1.0)):
+    w = c.loss.weights
+    assert (w.pose, w.depth, w.joint, w.consist, w.smooth) == (
+      s1.pose,
+      s1.depth,
+      s1.joint,
+      s1.consist,
+      s1.smooth,
+    )
+    assert w.pose_object == 3.0 and w.pose_bins == 1.0 and w.rgb == rgb
+  assert render.loss.rgb.lpips_weight == 0.0
+  assert dense.train.init_from.endswith("pose") and render.train.init_from.endswith("dense")
+  assert (
+    pose.train.eval_batches == 60 and tiny_long.get_config(None).total_steps == pose.total_steps
+  )
+  with pytest.raises(ValueError, match="stage must be one of"):
+    tiny_long.get_config("joints")
