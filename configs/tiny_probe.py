@@ -40,6 +40,9 @@ No argument (or "baseline") is tiny stage 1 itself with the probe's logging. Mod
   tokbins     (with bins) the bins read from a spatial flatten of each frame's last-layer patch
               tokens as well as the camera features (`model.camera_view_bins_readout="tokens"`,
               heads/view_bins.py): where things sit in the frame is kept as position
+  viewjoints  the joint head predicts axis and pivot in each frame's own camera frame, fed that
+              frame's camera-frame points, and the map is composed to camera 0's with the
+              predicted camera (`model.joint_map_frame="view"`, geometry.joint_map_to_world)
   objpoints   the point-map loss in the object frame (`loss.points.frame="object"`, NOCS-style
               canonical coordinates per pixel; with `points`): dense per-pixel supervision of
               the object's orientation in each image
@@ -116,6 +119,10 @@ def _tokbins(c):
   c.model.overrides["camera_view_bins_readout"] = "tokens"
 
 
+def _viewjoints(c):
+  c.model.overrides["joint_map_frame"] = "view"
+
+
 def _objpoints(c):
   c.loss.points.frame = "object"
 
@@ -160,6 +167,7 @@ MODIFICATIONS = dict(
   bins=_bins,
   tokbins=_tokbins,
   widestem=_widestem,
+  viewjoints=_viewjoints,
 )
 # order of application: dims before the modules that read them
 _ORDER = (
@@ -175,6 +183,7 @@ _ORDER = (
   "objframe",
   "bins",
   "tokbins",
+  "viewjoints",
   "objpoints",
   "pose_first",
   "pose_only",

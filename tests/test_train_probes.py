@@ -52,6 +52,8 @@ def test_modifications_change_only_their_part():
   assert loop.model_config(base).camera_view_bins_readout == "camera"
   assert loop.model_config(tiny_probe.get_config("half+stem+widestem")).conv_stem_base == 32
   assert tiny_probe.get_config("ema").optim.ema_decay == 0.999 and "ema_decay" not in base.optim
+  assert loop.model_config(tiny_probe.get_config("viewjoints")).joint_map_frame == "view"
+  assert loop.model_config(base).joint_map_frame == "first"
   with pytest.raises(ValueError, match="unknown modifications"):
     tiny_probe.get_config("points+pointz")
 

@@ -42,6 +42,7 @@ from artsplat_jax.geometry.joints import (
   JointType,
   from_urdf,
   joint_info,
+  joint_map_to_world,
 )
 from artsplat_jax.geometry.lines import (
   axis_angle_error_deg,
@@ -83,6 +84,7 @@ __all__ = [
   "JointType",
   "from_urdf",
   "joint_info",
+  "joint_map_to_world",
   "articulate",
   "axis_angle_error_deg",
   "camera_centers",

@@ -68,6 +68,27 @@ JM_VARIANT = slice(9, 11)
 JM_CHANNELS = 11
 
 
+def joint_map_to_world(joint_map, extri):
+  """A joint map whose axis and pivot are in a camera's frame -> the same map in the world
+  frame of that camera.
+
+  joint_map [..., 11] (axis JM_AXIS and pivot JM_PIVOT in camera coordinates); extri [..., 3, 4]
+  the camera's world-to-camera transform (x_cam = R x_world + t), broadcast against the joint
+  map's leading dims (for a map [N, H, W, 11] pass extri[:, None, None]). Returns [..., 11]
+  with axis Rᵀ a and pivot Rᵀ (p − t); type channels, θ and d are frame-free and pass through.
+  Linear in the map: jit-, vmap- and grad-safe, a unit axis stays unit, the zero axis of static
+  pixels stays zero. (The model's `joint_map_frame="view"`: each frame's joint head predicts in
+  its own camera frame, and this composes it with the predicted camera.)
+  """
+  R = extri[..., :3, :3]
+  t = extri[..., :3, 3]
+  axis = jnp.einsum("...ji,...j->...i", R, joint_map[..., JM_AXIS])
+  pivot = jnp.einsum("...ji,...j->...i", R, joint_map[..., JM_PIVOT] - t)
+  return jnp.concatenate(
+    [joint_map[..., JM_TYPE], axis, pivot, joint_map[..., JM_PIVOT.stop :]], axis=-1
+  )
+
+
 def width(channels: slice) -> int:
   """Number of channels of a joint-map slice (e.g. width(JM_INVARIANT) = 9)."""
   return channels.stop - channels.start

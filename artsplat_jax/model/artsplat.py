@@ -22,6 +22,8 @@ from flax import nnx, struct
 # sh_mask applied; `part` unset). `artsplat_jax.model.Gaussians` is this class.
 from artsplat_jax.geometry import (
   Gaussians,
+  depth_to_camera_points,
+  joint_map_to_world,
   pose_encoding_relative_to_first,
   pose_encoding_to_extri_intri,
   rotmat_to_quat,
@@ -218,13 +220,17 @@ class ArtSplat(nnx.Module):
           z = self.csa(z, last[:, :, ps:].reshape(S, -1, last.shape[-1]))
         c_inv = jnp.broadcast_to(jnp.mean(z, axis=0), (N, z.shape[-1]))
         c_var = jnp.repeat(z, V, axis=0)  # frame n -> state n // V
-      jp = jax.lax.stop_gradient(points) if cfg.joint_points_stop_grad else points
+      view = cfg.joint_map_frame == "view"
+      jp = depth_to_camera_points(depth, intri) if view else points
+      jp = jax.lax.stop_gradient(jp) if cfg.joint_points_stop_grad else jp
       if c_inv is None:
         joint = dense(self.joint_head, lambda m, t, p: m(t, p, ps), tok, jp)
       else:
         joint = dense(
           self.joint_head, lambda m, t, p, ci, cv: m(t, p, ps, ci, cv), tok, jp, c_inv, c_var
         )
+      if view:  # each frame's camera frame -> camera 0's, with the predicted camera
+        joint = joint_map_to_world(joint, jax.lax.stop_gradient(extri)[:, None, None])
       joint = sv(joint)
 
     return Predictions(

@@ -106,6 +106,14 @@ class ModelConfig:
   joint_head_mode: str = "dual"  # "dual" (invariant 9 + variant 2, FiLM) or "single" (11)
   joint_head_features_2: int = 32
   joint_points_stop_grad: bool = True  # point map fed to the joint head carries no gradient
+  # "first" (the paper): the joint head predicts axis and pivot in camera 0's frame (the
+  # canonical frame) and is fed the point map in it. "view" (an option of the from-scratch tiny
+  # configs, issue 13): each frame's head is fed its own camera-frame points and predicts in
+  # its own camera frame, as the depth head does, and the map is composed to camera 0 with the
+  # predicted camera (`geometry.joint_map_to_world`, no gradient into the camera): the axis
+  # becomes per-image recognition and the camera head supplies the cross-view relation. Same
+  # parameters either way; the output joint_map is in camera 0's frame in both.
+  joint_map_frame: str = "first"
   # --- LoRA (on aggregator attention qkv/proj; DINO blocks behind a switch)
   lora_rank: int = 16
   lora_alpha: float = 16.0
@@ -179,6 +187,8 @@ class ModelConfig:
       bad(f"patch_embed 'conv_stem' needs a power-of-two patch_size, got {self.patch_size}")
     if self.joint_head_mode not in ("dual", "single"):
       bad(f"joint_head_mode must be 'dual' or 'single', got {self.joint_head_mode!r}")
+    if self.joint_map_frame not in ("first", "view"):
+      bad(f"joint_map_frame must be 'first' or 'view', got {self.joint_map_frame!r}")
     if self.use_csa and not self.use_state_tokens:
       bad("use_csa needs use_state_tokens (CSA queries are the state tokens)")
     if self.dpt_features % 2:
