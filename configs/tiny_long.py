@@ -5,10 +5,14 @@ split, then the stages that turn it into a full model. The argument is the stage
           (configs/tiny_probe.py): 56² frames, conv stem, object-frame cameras with viewpoint
           bins read from the patch tokens, parameter EMA; only the camera losses train
   dense   the same model from the pose stage's EMA parameters with tiny stage 1's losses:
-          + depth (weight 3), the joint map (5), consistency (0.5) and smoothness (0.1), on
-          objects with any number of joints
+          + depth (weight 3), the joint map (5, with the class-balanced type CE: without it
+          the tiny model settles on "static" everywhere, RESULTS issue 8), consistency (0.5)
+          and smoothness (0.1), on objects with any number of joints
   render  + L_rgb through the GT-part articulation and the rasterizer (tiny stage 2; LPIPS off:
           its weights are a user-supplied file, `python -m artsplat_jax.losses.lpips convert`)
+
+A stage may carry more configs/tiny_probe.py modifications, '+'-joined after it (probes of
+the later stages, e.g. `dense+viewjoints`).
 
   python train.py --config=configs/tiny_long.py:pose --workdir=runs/tiny_long_pose \
       --config.data.root=data/proc112
@@ -30,10 +34,11 @@ STAGES = ("pose", "dense", "render")
 
 
 def get_config(arg="pose"):
-  arg = arg or "pose"
+  arg, *extra = (arg or "pose").split("+")
   if arg not in STAGES:
     raise ValueError(f"tiny_long: stage must be one of {STAGES}, got {arg!r}")
-  c = tiny_probe.get_config(CHOSEN + ("+pose_only" if arg == "pose" else ""))
+  mods = [CHOSEN] + (["pose_only"] if arg == "pose" else []) + extra
+  c = tiny_probe.get_config("+".join(mods))
   c.train.eval_every = 1000
   c.train.eval_batches = 60
   c.train.save_every = 1000
@@ -43,6 +48,7 @@ def get_config(arg="pose"):
     return c
   c.train.init_from = "runs/tiny_long_pose" if arg == "dense" else "runs/tiny_long_dense"
   c.optim.warmup_steps = 200
+  c.loss.joint.type_balance = True
   if arg == "dense":
     c.total_steps = 20_000
   else:  # render

@@ -131,6 +131,7 @@ def test_long_run_stages_share_the_chosen_model_and_add_their_losses():
       s1.smooth,
     )
     assert w.pose_object == 3.0 and w.pose_bins == 1.0 and w.rgb == rgb
+    assert c.loss.joint.type_balance
   assert render.loss.rgb.lpips_weight == 0.0
   assert dense.train.init_from.endswith("pose") and render.train.init_from.endswith("dense")
   assert (
@@ -138,3 +139,6 @@ def test_long_run_stages_share_the_chosen_model_and_add_their_losses():
   )
   with pytest.raises(ValueError, match="stage must be one of"):
     tiny_long.get_config("joints")
+  v = tiny_long.get_config("dense+viewjoints")
+  assert loop.model_config(v).joint_map_frame == "view" and v.loss.to_dict() == dense.loss.to_dict()
+  assert loop.model_config(dense).joint_map_frame == "first"
