@@ -1,12 +1,15 @@
 """Summarize learning probes (configs/tiny_probe.py runs): validation curves and a table.
 
-  python benchmarks/probes.py runs/probe_a runs/probe_b ... [--every 500] [--markdown]
+  python benchmarks/probes.py runs/probe_a runs/probe_b ... [--every 500]
+  python benchmarks/probes.py runs/probe_a runs/probe_b --plot curves.png   # + the curves
 
 Reads each work directory's metrics.jsonl (written by train.py) and prints, per probe, the
 validation metrics over steps and elapsed training time: camera rotation error beside the
 identity guess (the constant a camera head that learned nothing predicts), axis error, type
 accuracy and depth AbsRel. Elapsed time is wall-clock between logged records, summed over
 restarts (a resumed run's replayed steps are counted once, from the last record per step).
+`--plot` also draws the curves (matplotlib, in the `dev` extra): camera rotation error with the
+identity guess dashed, axis error and depth AbsRel, over steps.
 """
 
 import argparse
@@ -57,11 +60,57 @@ def read_run(workdir):
   return out
 
 
+PLOTTED = (
+  ("rot_err_deg", "camera rotation error (°)"),
+  ("axis_err_deg", "joint axis error (°)"),
+  ("depth_absrel", "depth AbsRel"),
+)
+
+
+def plot(runs: dict, out) -> Path:
+  """Draw each run's validation curves (runs: label -> read_run rows) into the PNG `out`: one
+  panel per PLOTTED metric that some run logged, over training steps."""
+  try:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+  except ImportError:
+    raise SystemExit("probes --plot needs matplotlib: pip install -e '.[dev]'") from None
+  shown = [(k, t) for k, t in PLOTTED if any(k in r for rows in runs.values() for r in rows)]
+  if not shown:
+    raise SystemExit(f"probes --plot: no run logged any of {[k for k, _ in PLOTTED]}")
+  fig, axes = plt.subplots(1, len(shown), figsize=(4.8 * len(shown), 3.6), squeeze=False)
+  for ax, (key, title) in zip(axes[0], shown):
+    for label, rows in runs.items():
+      pts = [(r["step"], r[key]) for r in rows if key in r]
+      if pts:
+        (line,) = ax.plot(*zip(*pts), label=label, lw=1.4)
+        if key == "rot_err_deg":
+          ident = [
+            (r["step"], r["rot_err_identity_deg"]) for r in rows if "rot_err_identity_deg" in r
+          ]
+          if ident:
+            ax.plot(*zip(*ident), ls="--", lw=0.9, color=line.get_color(), alpha=0.6)
+    ax.set_title(title + (" (dashed: identity guess)" if key == "rot_err_deg" else ""), fontsize=9)
+    ax.set_xlabel("step")
+    ax.grid(alpha=0.3)
+  axes[0][0].legend(fontsize=7)
+  fig.tight_layout()
+  out = Path(out)
+  fig.savefig(out, dpi=110)
+  plt.close(fig)
+  return out
+
+
 def main(argv=None):
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
   p.add_argument("runs", nargs="+")
   p.add_argument("--every", type=int, default=0, help="only val steps divisible by this")
+  p.add_argument("--plot", default=None, help="also draw the curves into this PNG")
   args = p.parse_args(argv)
+  if args.plot:
+    print(f"wrote {plot({Path(r).name: read_run(r) for r in args.runs}, args.plot)}")
   head = "| probe | step | train min | " + " | ".join(c[1] for c in COLUMNS) + " |"
   print(head)
   print("|" + "---|" * (3 + len(COLUMNS)))

@@ -106,6 +106,11 @@ def test_probe_table_reads_curves(tmp_path, capsys):
   probes.main([str(run)])
   out = capsys.readouterr().out
   assert "| p1 | 200 |" in out and "40.0" in out and "100.0" in out
+  pytest.importorskip("matplotlib")
+  probes.main([str(run), "--plot", str(tmp_path / "curves.png")])
+  assert (tmp_path / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+  with pytest.raises(SystemExit, match="no run logged"):
+    probes.plot({"p": [dict(step=1, total=1.0)]}, tmp_path / "none.png")
 
 
 def test_long_run_stages_share_the_chosen_model_and_add_their_losses():
