@@ -17,6 +17,18 @@ from __future__ import annotations
 import numpy as np
 
 
+def blocks(x, factor: int, channel_dims: int = 0):
+  """The factor x factor pixel blocks of x [..., H, W, *c] (channel_dims = len(c) trailing
+  per-pixel dims) -> [..., H/f, W/f, f*f, *c]; f must divide H and W."""
+  f = int(factor)
+  x = np.asarray(x)
+  a = x.ndim - 2 - channel_dims  # axis of H
+  lead, (H, W), c = x.shape[:a], x.shape[a : a + 2], x.shape[a + 2 :]
+  x = x.reshape(lead + (H // f, f, W // f, f) + c)
+  x = np.moveaxis(x, a + 1, a + 2)  # [..., h, w, f, f, *c]
+  return x.reshape(lead + (H // f, W // f, f * f) + c)
+
+
 def downsample_frames(rgb, depth, part, intrinsics, factor: int):
   """Downsample frames by an integer factor (module docstring).
 
@@ -43,17 +55,8 @@ def downsample_frames(rgb, depth, part, intrinsics, factor: int):
   rgb = rgb.astype(np.float32)
   if f == 1:
     return rgb, depth, part.astype(np.int32), K
-  lead = depth.shape[:-2]
-  h, w = H // f, W // f
-
-  def blocks(x):  # [..., H, W, *c] -> [..., h, w, f*f, *c]
-    c = x.shape[len(lead) + 2 :]
-    x = x.reshape(lead + (h, f, w, f) + c)
-    x = np.moveaxis(x, len(lead) + 1, len(lead) + 2)  # [..., h, w, f, f, *c]
-    return x.reshape(lead + (h, w, f * f) + c)
-
-  rgb_c = blocks(rgb).mean(axis=len(lead) + 2)
-  d, p = blocks(depth), blocks(part)
+  rgb_c = blocks(rgb, f, 1).mean(axis=-2)
+  d, p = blocks(depth, f), blocks(part, f)
   keep = np.all(d > 0, axis=-1) & np.all(p == p[..., :1], axis=-1)
   depth_c = np.where(keep, d.mean(axis=-1), 0.0).astype(np.float32)
   part_c = np.where(keep, p[..., 0], -1).astype(np.int32)

@@ -156,14 +156,14 @@ def fit_to_model(images, cfg, masks=None):
   k = w // res if w > res and w % res == 0 else 1
   if k == 1 or h % k:
     return images, masks, 1
-  lead = imgs.shape[:-3]
-  imgs = imgs.reshape(lead + (h // k, k, w // k, k, 3)).mean(axis=(-4, -2))
+  from artsplat_jax.data.resample import blocks
+
   if masks is not None:
-    m = np.asarray(masks, bool)
-    if m.shape != lead + (h, w):
-      raise ValueError(f"fit_to_model: masks must be {lead + (h, w)}, got {m.shape}")
-    masks = m.reshape(lead + (h // k, k, w // k, k)).all(axis=(-3, -1))
-  return imgs.astype(np.float32), masks, k
+    masks = np.asarray(masks, bool)
+    if masks.shape != imgs.shape[:-1]:
+      raise ValueError(f"fit_to_model: masks must be {imgs.shape[:-1]}, got {masks.shape}")
+    masks = blocks(masks, k).all(axis=-1)
+  return blocks(imgs, k, 1).mean(axis=-2).astype(np.float32), masks, k
 
 
 def predict(model: LoadedModel, images) -> object:
