@@ -327,6 +327,11 @@ def cmd_demo(args) -> int:
     f"target-view PSNR {res['psnr']:.2f} dB (over the pixels an input view sees "
     f"{res['psnr_seen']:.2f} dB), SSIM {res['ssim']:.3f}"
   )
+  print(
+    f"input-camera rotation error {res['rot']:.1f} deg (mean over the "
+    f"{len(res['rot_per_frame'])} cameras after camera 0; the guess 'all are camera 0': "
+    f"{res['rot_identity']:.1f} deg)"
+  )
   print(f"estimated up (the URDF's +z) is {res['up_error_deg']:.2f} deg from the true up")
   io_json.write(out / "demo_metrics.json", res)
   n, listing = _count_outputs(out, owned)

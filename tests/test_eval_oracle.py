@@ -220,3 +220,25 @@ def test_oracle_psnr_on_20_objects(oracle_results):
 def test_oracle_seen_pixel_psnr_on_20_objects(oracle_results):
   # over the surface some input view sees, the oracle's renders should be close to exact
   assert oracle_results["aggregates"]["all"]["psnr_seen"] >= 30.0
+
+
+def test_camera_metrics_measure_the_input_camera_rotations(drawers):
+  import dataclasses
+
+  from artsplat_jax.eval.protocol import camera_metrics
+  from artsplat_jax.geometry.rotation import rodrigues
+
+  recon, _ = _oracle(drawers)
+  exact = camera_metrics(recon, drawers)  # the oracle uses the GT cameras
+  assert exact["rot"] < 1e-3 and len(exact["rot_per_frame"]) == 7
+  assert 20.0 < exact["rot_identity"] < 180.0  # the inputs are spread over the hemisphere
+  ext = np.array(recon.extrinsics, np.float64)
+  # every camera collapsed onto camera 0: the error is the identity guess's
+  collapsed = np.broadcast_to(np.eye(3, 4), ext.shape)
+  got = camera_metrics(dataclasses.replace(recon, extrinsics=collapsed), drawers)
+  assert abs(got["rot"] - exact["rot_identity"]) < 1e-6
+  # frame 3 (state 0, view 3) turned by 30° about an arbitrary axis: only its error changes
+  R = np.asarray(rodrigues(np.array([0.6, 0.0, 0.8]), np.array(np.radians(30.0))), np.float64)
+  ext[0, 3, :, :3] = R @ ext[0, 3, :, :3]
+  got = camera_metrics(dataclasses.replace(recon, extrinsics=ext), drawers)["rot_per_frame"]
+  assert abs(got[2] - 30.0) < 1e-3 and max(got[:2] + got[3:]) < 1e-3

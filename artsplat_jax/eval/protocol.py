@@ -9,13 +9,16 @@ Per held-out object (2 states x (4 input + 12 target views), `data.pipeline.load
   * appearance (`appearance_metrics`): PSNR / SSIM of renders of each observed state at its 12
     target views, on white; and `psnr_seen`, the PSNR over the target pixels whose surface some
     input view of that state sees (`eval.visibility`; NaN-free mean over views with such pixels);
+  * cameras (`camera_metrics`): geodesic error (deg) of the reconstruction's input-camera
+    rotations against the GT ones, over every input frame but image 0 (which defines the
+    canonical frame in both), beside the same error of the guess "every camera is camera 0";
   * geometry (`geometry_metrics`): squared Chamfer distances on 10k points per surface.
     Predicted surfaces per part come from TSDF fusion of that part's rendered depth (the other
     parts removed) at the state's 16 cameras (4 input + 12 target); GT surfaces are the GT part
     meshes (area-weighted samples), both in the example's canonical normalized frame. CD-s:
     static base; CD-m: mean over GT movable parts (matched prediction, or the whole prediction
     if unmatched); CD-w: union of all parts. Averaged over the 2 states.
-`evaluate_reconstruction` calls the three metric functions in that order and joins their keys.
+`evaluate_reconstruction` calls the four metric functions in that order and joins their keys.
 Aggregates: means over objects, separately for the single-joint and multi-joint splits.
 """
 
@@ -47,12 +50,13 @@ __all__ = [
   "motion_metrics",
   "appearance_metrics",
   "geometry_metrics",
+  "camera_metrics",
   "evaluate_split",
   "aggregate",
   "METRICS",
 ]
 
-METRICS = ("cd_w", "cd_s", "cd_m", "ang", "pos", "psnr", "psnr_seen", "ssim")
+METRICS = ("cd_w", "cd_s", "cd_m", "ang", "pos", "psnr", "psnr_seen", "ssim", "rot", "rot_identity")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -141,7 +145,7 @@ def evaluate_reconstruction(
   gt_meshes: Callable | None = None,
 ) -> dict:
   """Metrics of one reconstruction against its eval example (see module docstring): the
-  `motion_metrics`, then the `appearance_metrics`, then the `geometry_metrics` keys.
+  `motion_metrics`, `appearance_metrics`, `geometry_metrics` and `camera_metrics` keys.
 
   gt_meshes: state -> list[trimesh] per GT link in the canonical frame (default:
     `data.example.gt_part_meshes` when the example names its object folder).
@@ -158,7 +162,41 @@ def evaluate_reconstruction(
   res = motion_metrics(recon, gts, matching)
   res.update(appearance_metrics(recon, example, posed, eps2d))
   res.update(geometry_metrics(recon, example, posed, gts, matching, cfg, eps2d, gt_meshes))
+  res.update(camera_metrics(recon, example))
   return res
+
+
+def _geodesic_deg(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
+  """Angle (deg, [0, 180]) of Ra Rbᵀ; [..., 3, 3] -> [...]. atan2 form: exact near 0 and 180."""
+  R = Ra @ np.swapaxes(Rb, -1, -2)
+  cos = (np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0
+  w = np.stack(
+    [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1
+  )
+  return np.degrees(np.arctan2(np.linalg.norm(w, axis=-1) / 2.0, cos))
+
+
+def camera_metrics(recon: Reconstruction, example: dict) -> dict:
+  """`rot`: mean geodesic error (deg) of the reconstruction's input-camera rotations against
+  the example's GT ones over frames 1..S*V-1 (state-major, as the model sees them; frame 0 is
+  the canonical frame, exactly the identity in both); `rot_identity`: the same for the guess
+  "every camera is camera 0", the bar a model that learned no cross-view relation sits at;
+  `rot_per_frame`: the per-frame errors."""
+  pred = np.asarray(recon.extrinsics, np.float64).reshape(-1, 3, 4)[1:, :, :3]
+  gt = np.asarray(example["extrinsics"], np.float64).reshape(-1, 3, 4)[1:, :, :3]
+  if pred.shape != gt.shape:
+    raise ValueError(
+      f"camera_metrics: reconstruction has {pred.shape[0] + 1} input cameras, the example "
+      f"{gt.shape[0] + 1}"
+    )
+  if not len(gt):
+    return dict(rot=float("nan"), rot_identity=float("nan"), rot_per_frame=[])
+  err = _geodesic_deg(pred, gt)
+  return dict(
+    rot=float(err.mean()),
+    rot_identity=float(_geodesic_deg(np.broadcast_to(np.eye(3), gt.shape), gt).mean()),
+    rot_per_frame=[float(x) for x in err],
+  )
 
 
 def match_to_gt(recon: Reconstruction, example: dict):

@@ -14,9 +14,13 @@ from artsplat_jax import io_json
 
 __all__ = ["PAPER_ROWS", "markdown_table", "write_report"]
 
-_COLS = ("cd_w", "cd_s", "cd_m", "ang", "pos", "psnr", "psnr_seen", "ssim")
-_HEAD = ("CD-w", "CD-s", "CD-m", "Ang_m", "Pos_m", "PSNR", "PSNR seen", "SSIM")
-_PAPER_COLS = ("cd_w", "cd_s", "cd_m", "ang", "pos", "psnr", "ssim")  # the paper has no seen-PSNR
+_COLS = ("cd_w", "cd_s", "cd_m", "ang", "pos", "psnr", "psnr_seen", "ssim", "rot", "rot_identity")
+_HEAD = (
+  "CD-w", "CD-s", "CD-m", "Ang_m", "Pos_m", "PSNR", "PSNR seen", "SSIM", "Rot (°)", "Rot, identity",
+)  # fmt: skip
+# the paper has no seen-pixel PSNR and no camera error; Rot, identity: the guess "every input
+# camera is camera 0" (protocol.camera_metrics)
+_PAPER_COLS = ("cd_w", "cd_s", "cd_m", "ang", "pos", "psnr", "ssim")
 
 # Table 1 of the paper (PartNet-Mobility, 8 input views): split -> method -> metrics.
 PAPER_ROWS = {
@@ -90,14 +94,14 @@ def write_report(out_dir, results: dict, label: str = "ours", meta: dict | None 
   )
   md.append(
     "\n## Per object\n\n| object | #GT | #pred | Ang | Pos | CD-m | PSNR | PSNR seen | "
-    "SSIM | warnings |\n|---|---|---|---|---|---|---|---|---|---|"
+    "SSIM | Rot (°) | warnings |\n|---|---|---|---|---|---|---|---|---|---|---|"
   )
   for r in results["objects"]:
     md.append(
       f"| {r['name']} | {r['n_gt']} | {r['n_pred']} | {_fmt(r['ang'], 'ang')} | "
       f"{_fmt(r['pos'], 'pos')} | {_fmt(r.get('cd_m'), 'cd_m')} | "
       f"{_fmt(r['psnr'], 'psnr')} | {_fmt(r.get('psnr_seen'), 'psnr')} | "
-      f"{_fmt(r['ssim'], 'ssim')} | "
+      f"{_fmt(r['ssim'], 'ssim')} | {_fmt(r.get('rot'), 'rot')} | "
       f"{len(r.get('warnings', []))} |"
     )
   mpath = out_dir / "results.md"
