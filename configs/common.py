@@ -108,7 +108,7 @@ def base_config():
   c.train.eval_every = 5000  # 0 disables validation
   c.train.eval_batches = 2
   c.train.max_bad_steps = 20
-  c.train.init_from = ""  # stage 2: a stage-1 work directory
+  c.train.init_from = ""  # stage 2: a stage-1 work directory or an exported model folder
 
   c.log = ml_collections.ConfigDict()
   c.log.tensorboard = False

@@ -7,7 +7,7 @@ Phases of `run`:
   3. resume: the newest checkpoint of `workdir` that restores (state + data iterator; damaged
      newer ones are reported and moved aside; metrics.jsonl records of the steps about to be
      replayed are dropped), or for a fresh stage-2 run the parameters of `train.init_from` (a
-     stage-1 work directory); a run already at total_steps says so and returns;
+     stage-1 work directory, or an exported model folder); a run already at total_steps says so and returns;
   4. compile the step once, print its per-device memory and FLOPs;
   5. loop: step, log (tqdm, JSONL, TensorBoard), stop after `max_bad_steps` non-finite updates in
      a row (the last checkpoint stays the last good one), checkpoint, validate.
@@ -169,6 +169,49 @@ def evaluate(setup: Setup, config, state):
   return {k: v / n for k, v in acc.items()}
 
 
+def warm_start_params(init_from, state, model_cfg):
+  """The parameters a fresh run starts from (`train.init_from`) -> (params, description).
+
+  init_from: a work directory (its newest checkpoint's parameters: their EMA when it kept one),
+  or an exported model folder (config.json + params.npz from `artsplat export`, e.g. the
+  bundled one, or model_config.json + params/ from convert-weights), so that a later stage or a
+  continued run can start from a shipped model when the work directory is gone. Either must
+  hold every parameter of `model_cfg` with its shape (a clear error otherwise). The optimizer
+  state starts fresh. params come back with `state.params`' dtypes and shardings.
+  """
+  from artsplat_jax.model import checkpoint_formats
+
+  path = Path(init_from)
+  if not (path / "checkpoints").is_dir() and (
+    checkpoint_formats.is_orbax_format(path) or (path / "params.npz").is_file()
+  ):
+    if checkpoint_formats.is_orbax_format(path):
+      _, loaded = checkpoint_formats.load_params(path, model_cfg)
+    else:
+      _, loaded = checkpoint_formats.load_npz(path, model_cfg)
+    params = jax.tree.map(
+      lambda new, old: jax.device_put(new.astype(old.dtype), old.sharding), loaded, state.params
+    )
+    return params, f"exported model {path}"
+  src = Checkpointer(path / "checkpoints", async_save=False)
+  src_step = src.latest_step()
+  if src_step is None:
+    raise FileNotFoundError(
+      f"train.init_from={init_from}: no checkpoint there (expected a work directory with "
+      "checkpoints/, or an exported model folder with config.json + params.npz)"
+    )
+  try:
+    prev = src.restore_state_only(src_step, state_lib.abstract(state))
+  except Exception as e:  # orbax raises assorted errors on a structure mismatch
+    raise ValueError(
+      f"train.init_from: checkpoint at {src.directory} step {src_step} does not "
+      f"match this config's state (same model, trainable groups and optim.ema_decay "
+      f"on or off?): {e}"
+    ) from None
+  src.close()
+  return state_lib.eval_params(prev), f"{src.directory} step {src_step}"
+
+
 def run(config, workdir):
   """Train according to `config`, writing checkpoints/metrics under `workdir`. Returns the last
   logged train metrics (dict of floats)."""
@@ -215,21 +258,9 @@ def run(config, workdir):
       )
       return last
   elif config.train.init_from:
-    src = Checkpointer(Path(config.train.init_from) / "checkpoints", async_save=False)
-    src_step = src.latest_step()
-    if src_step is None:
-      raise FileNotFoundError(f"train.init_from={config.train.init_from}: no checkpoint there")
-    try:
-      prev = src.restore_state_only(src_step, state_lib.abstract(state))
-    except Exception as e:  # orbax raises assorted errors on a structure mismatch
-      raise ValueError(
-        f"train.init_from: checkpoint at {src.directory} step {src_step} does not "
-        f"match this config's state (same model, trainable groups and optim.ema_decay "
-        f"on or off?): {e}"
-      ) from None
-    state = state.replace(params=state_lib.eval_params(prev))
-    src.close()
-    print(f"[train] initialised parameters from {src.directory} step {src_step}", flush=True)
+    params, source = warm_start_params(config.train.init_from, state, setup.model_cfg)
+    state = state.replace(params=params)
+    print(f"[train] initialised parameters from {source}", flush=True)
 
   first = next(train_it)
   compiled, info = compile_step(setup, _abstract_batch(config, mesh, first))
