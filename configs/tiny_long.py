@@ -21,6 +21,10 @@ the later stages, e.g. `dense+viewjoints`).
   python train.py --config=configs/tiny_long.py:render --workdir=runs/tiny_long_render \
       --config.data.root=data/proc112 --config.train.init_from=runs/tiny_long_dense
 
+`--config.train.init_from` may also name an exported model folder, e.g. the bundled
+artsplat_jax/assets/tiny (the shipped render stage), to go on training when the work
+directories are gone.
+
 Data: the 112² procedural store grown to 2000 train objects (tiny_stage1's build command, then
 the same with `--train-extra 1700`). Validation every 1000 steps on 60 validation examples
 (the probes' 10 are the split's hardest; RESULTS, session 7). Every stage's step count is
