@@ -7,7 +7,8 @@ Phases of `run`:
   3. resume: the newest checkpoint of `workdir` that restores (state + data iterator; damaged
      newer ones are reported and moved aside; metrics.jsonl records of the steps about to be
      replayed are dropped), or for a fresh stage-2 run the parameters of `train.init_from` (a
-     stage-1 work directory, or an exported model folder); a run already at total_steps says so and returns;
+     stage-1 work directory, or an exported model folder); a run already at total_steps says
+     so and returns;
   4. compile the step once, print its per-device memory and FLOPs;
   5. loop: step, log (tqdm, JSONL, TensorBoard), stop after `max_bad_steps` non-finite updates in
      a row (the last checkpoint stays the last good one), checkpoint, validate.
@@ -173,10 +174,11 @@ def warm_start_params(init_from, state, model_cfg):
   """The parameters a fresh run starts from (`train.init_from`) -> (params, description).
 
   init_from: a work directory (its newest checkpoint's parameters: their EMA when it kept one),
-  or an exported model folder (config.json + params.npz from `artsplat export`, e.g. the
-  bundled one, or model_config.json + params/ from convert-weights), so that a later stage or a
-  continued run can start from a shipped model when the work directory is gone. Either must
-  hold every parameter of `model_cfg` with its shape (a clear error otherwise). The optimizer
+  or an exported model folder (config.json + params.npz from `python -m
+  artsplat_jax.train.export`, e.g. the bundled one; or model_config.json + params/ from
+  convert-weights), so that a later stage or a continued run can start from a shipped model
+  when the work directory is gone. Either must hold every parameter of `model_cfg` with its
+  shape (a clear error otherwise). The optimizer
   state starts fresh. params come back with `state.params`' dtypes and shardings.
   """
   from artsplat_jax.model import checkpoint_formats
