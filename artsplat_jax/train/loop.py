@@ -178,8 +178,8 @@ def warm_start_params(init_from, state, model_cfg):
   artsplat_jax.train.export`, e.g. the bundled one; or model_config.json + params/ from
   convert-weights), so that a later stage or a continued run can start from a shipped model
   when the work directory is gone. Either must hold every parameter of `model_cfg` with its
-  shape (a clear error otherwise). The optimizer
-  state starts fresh. params come back with `state.params`' dtypes and shardings.
+  shape (a clear error otherwise). The optimizer state starts fresh. params come back with
+  `state.params`' dtypes and shardings.
   """
   from artsplat_jax.model import checkpoint_formats
 
