@@ -36,6 +36,7 @@ from artsplat_jax.eval.metrics import chamfer, psnr, psnr_masked, ssim
 from artsplat_jax.eval.visibility import seen_mask
 from artsplat_jax.geometry.gaussians import Gaussians
 from artsplat_jax.geometry.joints import MOVING_TYPES, JointType
+from artsplat_jax.geometry.rotation import rotation_angle
 from artsplat_jax.geometry.surfaces import density_mesh
 from artsplat_jax.infer.articulate_recon import articulate_to
 from artsplat_jax.infer.reconstruction import Reconstruction
@@ -166,16 +167,6 @@ def evaluate_reconstruction(
   return res
 
 
-def _geodesic_deg(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
-  """Angle (deg, [0, 180]) of Ra Rbᵀ; [..., 3, 3] -> [...]. atan2 form: exact near 0 and 180."""
-  R = Ra @ np.swapaxes(Rb, -1, -2)
-  cos = (np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0
-  w = np.stack(
-    [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1
-  )
-  return np.degrees(np.arctan2(np.linalg.norm(w, axis=-1) / 2.0, cos))
-
-
 def camera_metrics(recon: Reconstruction, example: dict) -> dict:
   """`rot`: mean geodesic error (deg) of the reconstruction's input-camera rotations against
   the example's GT ones over frames 1..S*V-1 (state-major, as the model sees them; frame 0 is
@@ -191,10 +182,11 @@ def camera_metrics(recon: Reconstruction, example: dict) -> dict:
     )
   if not len(gt):
     return dict(rot=float("nan"), rot_identity=float("nan"), rot_per_frame=[])
-  err = _geodesic_deg(pred, gt)
+  err = np.degrees(np.asarray(rotation_angle(pred, gt), np.float64))
+  identity = np.degrees(np.asarray(rotation_angle(np.broadcast_to(np.eye(3), gt.shape), gt)))
   return dict(
     rot=float(err.mean()),
-    rot_identity=float(_geodesic_deg(np.broadcast_to(np.eye(3), gt.shape), gt).mean()),
+    rot_identity=float(identity.mean()),
     rot_per_frame=[float(x) for x in err],
   )
 
