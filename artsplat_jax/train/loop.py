@@ -184,13 +184,10 @@ def warm_start_params(init_from, state, model_cfg):
   from artsplat_jax.model import checkpoint_formats
 
   path = Path(init_from)
-  if not (path / "checkpoints").is_dir() and (
-    checkpoint_formats.is_orbax_format(path) or (path / "params.npz").is_file()
-  ):
-    if checkpoint_formats.is_orbax_format(path):
-      _, loaded = checkpoint_formats.load_params(path, model_cfg)
-    else:
-      _, loaded = checkpoint_formats.load_npz(path, model_cfg)
+  orbax = checkpoint_formats.is_orbax_format(path)
+  if not (path / "checkpoints").is_dir() and (orbax or (path / "params.npz").is_file()):
+    load = checkpoint_formats.load_params if orbax else checkpoint_formats.load_npz
+    _, loaded = load(path, model_cfg)
     params = jax.tree.map(
       lambda new, old: jax.device_put(new.astype(old.dtype), old.sharding), loaded, state.params
     )
