@@ -41,6 +41,12 @@ class PartConfig:
   small_rotation_deg / small_translation: observed motion below these gets a warning.
   coincident_angle_deg / coincident_pivot / coincident_value_rad / coincident_value: final
     parts whose joints agree this well are merged (`merge_coincident_parts`).
+  join_fragments: join the one-state fragments of parts (`fragments.join_fragments`; needs the
+    Gaussian centres; off by default, the paper's discovery: benchmarks/RESULTS.md, session 11,
+    has what it changes for the tiny model): fragments of one state overlapping in space (`fragment_overlap` of the
+    smaller one's Gaussians within `fragment_eps`), then fragments of different states paired by
+    joint agreement within `pair_angle_deg` / `pair_pivot`; one-state remnants holding less than
+    `fragment_min_fraction` of the moving Gaussians join the base.
   seed: subsample seed (deterministic results).
   """
 
@@ -62,6 +68,12 @@ class PartConfig:
   coincident_pivot: float = COINCIDENT_PIVOT
   coincident_value_rad: float = float(COINCIDENT_VALUE_RAD)
   coincident_value: float = COINCIDENT_VALUE
+  join_fragments: bool = False
+  fragment_eps: float = 0.1
+  fragment_overlap: float = 0.2
+  pair_angle_deg: float = 90.0
+  pair_pivot: float = 1.0
+  fragment_min_fraction: float = 0.05
   seed: int = 0
 
 

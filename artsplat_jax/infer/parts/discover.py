@@ -3,7 +3,7 @@
 Per moving joint type: cluster (`clustering`), fit each cluster's joint and merge clusters that
 describe one joint (`fitting`), split clusters whose members move differently (`splitting`),
 make the parts with their confidence (`confidence`); finally merge coincident parts
-(`coincident`).
+(`coincident`) and join the one-state fragments of parts (`fragments`).
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from artsplat_jax.infer.parts.datatypes import (
   PartSegmentation,
 )
 from artsplat_jax.infer.parts.fitting import fit_joint, same_joint
+from artsplat_jax.infer.parts.fragments import join_fragments
 from artsplat_jax.infer.parts.splitting import split_by_motion
 
 __all__ = ["discover_parts"]
@@ -42,7 +43,9 @@ def discover_parts(
     weights: [M] non-negative averaging weights for part-level means (e.g. opacity); default 1.
     config: PartConfig.
     positions: [M, 3] Gaussian centres (canonical frame). If given, parts that share a joint
-      line/axis but move by different amounts (stacked doors, drawers in a column) are split.
+      line/axis but move by different amounts (stacked doors, drawers in a column) are split,
+      and parts seen in one state only are joined with their other pieces
+      (`config.join_fragments`).
   Returns:
     PartSegmentation with parts ordered by joint type then support (largest first). If nothing
     moves, `parts` is empty and `message` says so.
@@ -75,6 +78,10 @@ def discover_parts(
       )
       labels[mem] = len(parts)
   labels, parts = merge_coincident_parts(labels, parts, joint_map, w, state, num_states, config)
+  if config.join_fragments and positions is not None:
+    labels, parts = join_fragments(
+      labels, parts, joint_map, w, state, positions, num_states, config
+    )
   message = None
   if not parts:
     message = (
