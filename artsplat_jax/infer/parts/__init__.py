@@ -9,8 +9,9 @@ same feature space (HDBSCAN's cost grows super-linearly; the centroid assignment
 Modules (each step its own): `datatypes` (PartConfig, Part, PartSegmentation, thresholds),
 `clustering` (features, HDBSCAN, assignment), `fitting` (a part's joint: `JointFit`),
 `splitting` (parts sharing one joint line), `confidence` (a Part's confidence, warning and
-diagnostics), `coincident` (final merge of coincident parts), `discover` (`discover_parts`,
-the pipeline). This package re-exports the public names.
+diagnostics), `coincident` (final merge of coincident parts), `fragments` (optional: joining
+the one-state fragments a noisy joint map cuts parts into), `discover` (`discover_parts`, the
+pipeline). This package re-exports the public names.
 
 Joint-map channel layout (`geometry.joints`, docs/INTERFACES.md): 0-2 type logits, 3-5 unit axis, 6-8 pivot,
 9 theta (rad), 10 d (normalized units); theta/d are absolute from the closed configuration.
