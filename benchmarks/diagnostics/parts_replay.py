@@ -9,10 +9,12 @@ post-processing settings on it without running the model again.
       --set "" --set "split_link=best" --set "coincident_angle_deg=30,coincident_pivot=0.1"
 
 `record` saves per object the merged Gaussians' joint map, birth state, centres and opacities
-(the inputs of `discover_parts` inside `reconstruction.postprocess`) and the GT joints.
+(the inputs of `discover_parts` inside `reconstruction.postprocess`), the input view each merged
+Gaussian came from (the majority view of its voxel) and the GT joints.
 `score` reruns `discover_parts` with each setting and prints, per split (single / multi joint),
 the share of objects with the right part count, the mean predicted count, the share of predicted
-parts seen in more than one state, and Ang / Pos as the evaluation protocol computes them
+parts seen in more than one state, the share of parts that take >= 90% of their Gaussians from
+one input view, and Ang / Pos as the evaluation protocol computes them
 (`eval.protocol.match_to_gt` / `motion_metrics`). Choose on a validation-style store, never the
 test split.
 """
@@ -20,6 +22,7 @@ test split.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -41,16 +44,26 @@ def record(args):
   model = predict.load_model(args.checkpoint)
   post = post_config({})
   seen = {}
-  real = reconstruction.discover_parts
+  real, real_merge = reconstruction.discover_parts, reconstruction.voxel_merge
 
   def spy(joint_map, state, num_states, weights=None, config=None, positions=None):
     seen.update(jm=joint_map, state=state, s=num_states, w=weights, pos=positions)
     return real(joint_map, state, num_states, weights=weights, config=config, positions=positions)
 
-  reconstruction.discover_parts = spy  # the one call site, inside postprocess
+  def merge_spy(points, features, conf, voxel_size, group=None, valid=None):
+    # one more feature: the frame (state-major input view) of every pixel; frames are
+    # contiguous blocks of H*W pixels in postprocess's flattening
+    frame = (np.arange(points.shape[0]) // (points.shape[0] // seen["frames"]))[:, None]
+    res = real_merge(points, [*features, frame.astype(np.float32)], conf, voxel_size, group, valid)
+    seen["view"] = np.rint(res.features[-1][:, 0]).astype(np.int64)
+    return dataclasses.replace(res, features=res.features[:-1])
+
+  # the one call site of each, inside postprocess
+  reconstruction.discover_parts, reconstruction.voxel_merge = spy, merge_spy
   try:
     for name in tqdm(names, desc="record", unit="obj"):
       ex = load_eval_example(args.data, name, args.split)
+      seen["frames"] = int(np.prod(np.shape(ex["images"])[:2]))
       predict.reconstruct_images(model, ex["images"], post)
       gts = gt_joints(ex)
       np.savez_compressed(
@@ -60,13 +73,14 @@ def record(args):
         num_states=seen["s"],
         weights=seen["w"],
         positions=seen["pos"],
+        view=seen["view"],
         gt_type=np.array([j.joint_type for _, j in gts], np.int64),
         gt_axis=np.array([j.axis for _, j in gts], np.float64).reshape(-1, 3),
         gt_pivot=np.array([j.pivot for _, j in gts], np.float64).reshape(-1, 3),
         gt_values=np.array([j.values for _, j in gts], np.float64).reshape(len(gts), -1),
       )
   finally:
-    reconstruction.discover_parts = real
+    reconstruction.discover_parts, reconstruction.voxel_merge = real, real_merge
 
 
 def _parse(setting: str) -> dict:
@@ -110,11 +124,17 @@ def score(args):
       m = match_parts(preds, gts)
       rev = [i for i, g in enumerate(gts) if g.joint_type == 1]
       multi_state = [np.unique(d["state"][seg.labels == p.index]).size > 1 for p in seg.parts]
+      one_view = [  # recordings without the view (older ones) give NaN
+        np.bincount(d["view"][seg.labels == p.index]).max() >= 0.9 * p.support
+        for p in seg.parts
+        if "view" in d
+      ]
       per["single" if len(gts) == 1 else "multi"].append(
         dict(
           ok=len(preds) == len(gts),
           n=len(preds),
           both=float(np.mean(multi_state)) if multi_state else float("nan"),
+          one_view=float(np.mean(one_view)) if one_view else float("nan"),
           ang=float(np.mean(m.ang)),
           pos=float(np.mean(m.pos[rev])) if rev else float("nan"),
         )
@@ -129,6 +149,7 @@ def score(args):
             right=float(np.mean([r["ok"] for r in rs])),
             n_pred=float(np.mean([r["n"] for r in rs])),
             both_states=float(np.nanmean([r["both"] for r in rs])),
+            one_view=float(np.nanmean([r["one_view"] for r in rs])),
             ang=float(np.mean([r["ang"] for r in rs])),
             pos=float(np.nanmean([r["pos"] for r in rs])),
           )
@@ -140,7 +161,8 @@ def score(args):
   for r in rows:
     print(
       f"| {r['setting']} | {r['split']} | {r['objects']} | {100 * r['right']:.0f}% | "
-      f"{r['n_pred']:.1f} | {100 * r['both_states']:.0f}% | {r['ang']:.1f} | {r['pos']:.3f} |"
+      f"{r['n_pred']:.1f} | {100 * r['both_states']:.0f}% | {100 * r['one_view']:.0f}% | "
+      f"{r['ang']:.1f} | {r['pos']:.3f} |"
     )
   if args.json:
     Path(args.json).write_text(json.dumps(rows, indent=1))
