@@ -147,3 +147,12 @@ def test_post_option_turns_it_on():
   cfg = post_config({"parts.join_fragments": "true", "parts.fragment_eps": "0.05"}).parts
   assert cfg.join_fragments is True and cfg.fragment_eps == 0.05
   assert post_config({}).parts.join_fragments is False
+
+
+def test_single_state_input_is_left_alone():
+  rng = np.random.default_rng(5)
+  jm, st, pos, _ = _object(_base(rng), _door(rng, 0.0, [0.3], views=4))
+  st = np.zeros_like(st)
+  on = discover_parts(jm, st, 1, positions=pos, config=ON)
+  off = discover_parts(jm, st, 1, positions=pos)
+  np.testing.assert_array_equal(on.labels, off.labels)

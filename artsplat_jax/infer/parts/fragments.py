@@ -82,6 +82,8 @@ def join_fragments(
     input when there is no fragment to join or drop.
   """
   labels = np.asarray(labels)
+  if num_states < 2:  # one state: every part is "seen in one state", nothing is a fragment
+    return labels, parts
   rng = np.random.default_rng(config.seed)
   groups = [
     dict(
