@@ -162,3 +162,21 @@ def test_separated_pieces_are_disjoint():
     for kb, b in out[i + 1 :]:
       if ka != kb:
         assert not meet(a, b, 0.001), (ka, kb)
+
+
+def test_damping_bounds_the_speed_gravity_can_give_a_part(tmp_path):
+  """Gravity alone cannot drive any joint faster than URDF_MAX_GRAVITY_SPEED: each joint's
+  damping is at least the largest gravity pull on its link over that speed (light parts far
+  from their hinge would otherwise swing through MuJoCo's soft limits)."""
+  rec = postprocess(synthetic_preds(n_per_part=800), PostConfig(voxel_size=None))
+  m = simulate_at_rest(export.write_urdf(tmp_path / "a", rec), seconds=0.0)["model"]
+  g = float(np.linalg.norm(m.opt.gravity))
+  for j in range(m.njnt):
+    b, dof = m.jnt_bodyid[j], m.jnt_dofadr[j]
+    if m.jnt_type[j] == 3:  # hinge: COM offset from the axis line, in the body frame
+      r = m.body_ipos[b] - m.jnt_pos[j]
+      a = m.jnt_axis[j]
+      pull = m.body_mass[b] * g * np.linalg.norm(r - (r @ a) * a)
+    else:
+      pull = m.body_mass[b] * g
+    assert m.dof_damping[dof] >= pull / export.URDF_MAX_GRAVITY_SPEED * (1 - 1e-6)

@@ -32,6 +32,7 @@ from artsplat_jax.infer.export.ply import read_ply, write_ply
 from artsplat_jax.infer.export.urdf import (
   URDF_DAMPING_TIME,
   URDF_DENSITY,
+  URDF_MAX_GRAVITY_SPEED,
   closed_target,
   part_meshes,
   read_urdf_frame,
@@ -64,6 +65,7 @@ __all__ = [
   "read_urdf_frame",
   "URDF_DENSITY",
   "URDF_DAMPING_TIME",
+  "URDF_MAX_GRAVITY_SPEED",
   "closed_target",
   "axis_segment",
 ]

@@ -16,6 +16,7 @@ from artsplat_jax.infer.reconstruction import Reconstruction
 __all__ = [
   "URDF_DENSITY",
   "URDF_DAMPING_TIME",
+  "URDF_MAX_GRAVITY_SPEED",
   "closed_target",
   "part_meshes",
   "urdf_frame",
@@ -29,6 +30,12 @@ URDF_DENSITY = 500.0
 # ... and viscous joint damping with this time constant (s): damping = (inertia about the axis,
 # or mass for a slider) / tau, so a part pulled by gravity settles instead of swinging.
 URDF_DAMPING_TIME = 0.1
+# ... but never less than gravity's largest pull on the part (m g |r_perp| about a hinge, m g
+# along a slider) over this speed (rad/s, URDF units/s: the URDF's own velocity limit, which
+# simulators do not enforce): a light part far off its centre of mass would otherwise swing onto
+# its limit fast enough to overshoot the simulator's soft limit constraint.
+URDF_MAX_GRAVITY_SPEED = 1.0
+_GRAVITY = 9.81  # the simulators' gravity, in URDF length units per s^2
 _MIN_MASS = 1e-4  # a link without collision pieces still needs a positive mass to simulate
 
 
@@ -116,8 +123,8 @@ def write_urdf(
   `joint_k` (revolute or prismatic) has origin = pivot (revolute; 0 for prismatic), axis =
   part axis, limits covering [min(0, observed), max(observed)] (prismatic x scale), joint
   position q = theta (rad) / d (normalized units x scale) from the closed configuration, so
-  q = 0 is closed; damping from URDF_DAMPING_TIME. Each child's visual mesh is the part at
-  q = 0 in its link frame, so at q = 0 everything sits where the reconstruction is. Collision
+  q = 0 is closed; damping from URDF_DAMPING_TIME, at least URDF_MAX_GRAVITY_SPEED's. Each
+  child's visual mesh is the part at q = 0 in its link frame, so at q = 0 everything sits where the reconstruction is. Collision
   geometry: convex pieces that leave a gap to every other link at q = 0 (`infer.collision`);
   inertia from those pieces at URDF_DENSITY. A <mujoco> block lets MuJoCo's URDF importer
   find the meshes.
@@ -218,10 +225,12 @@ def write_urdf(
     if p.joint_type == JointType.REVOLUTE:
       r = com - (com @ a) * a  # COM offset from the hinge line
       eff = float(a @ inertia @ a + mass * (r @ r))
+      pull = mass * _GRAVITY * float(np.linalg.norm(r))
     else:
       lo, hi = lo * scale, hi * scale
       eff = mass
-    damping = eff / URDF_DAMPING_TIME
+      pull = mass * _GRAVITY
+    damping = max(eff / URDF_DAMPING_TIME, pull / URDF_MAX_GRAVITY_SPEED)
     xml.append(
       f'  <joint name="joint_{p.index}" type="{jt}">\n'
       f'    <parent link="base"/><child link="link_{p.index}"/>\n'
