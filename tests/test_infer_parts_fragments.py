@@ -2,6 +2,7 @@
 joint maps are biased per view the way the tiny model's are."""
 
 import numpy as np
+from helpers.infer import rot
 
 from artsplat_jax.geometry.joints import JM_AXIS, JM_CHANNELS, JM_PIVOT, JM_THETA, JM_TYPE
 from artsplat_jax.infer.parts import PartConfig, discover_parts
@@ -9,29 +10,23 @@ from artsplat_jax.infer.parts import PartConfig, discover_parts
 ON = PartConfig(join_fragments=True)
 
 
-def _rot(axis, ang):
-  """Rodrigues rotation matrix [3, 3] (unit axis [3], angle rad)."""
-  k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-  return np.eye(3) + np.sin(ang) * k + (1 - np.cos(ang)) * (k @ k)
-
-
 def _door(rng, x0, values, views=4, n=300, bias_deg=25.0, first_state=0):
   """A door hinged on the vertical line x = x0, z = 0 (axis +y), a 0.4 x 0.6 panel, seen in
-  len(values) states (first_state, first_state + 1, ..) by `views` views each; every view's joint map carries its own axis bias
-  (`bias_deg` about a random perpendicular direction), so the views' Plücker features differ.
+  len(values) states (first_state, first_state + 1, ..) by `views` views each; every view's
+  joint map carries its own axis bias (`bias_deg` about a random perpendicular direction), so the views' Plücker features differ.
   Returns (joint_map [N, 11], state [N], positions [N, 3])."""
   axis = np.array([0.0, 1.0, 0.0])
   pivot = np.array([x0, 0.0, 0.0])
   jms, sts, pos = [], [], []
   for s, value in enumerate(values):
-    r = _rot(axis, value)
+    r = rot(axis, value)
     for _ in range(views):
       closed = np.stack(
         [x0 + 0.4 * rng.random(n), 0.6 * rng.random(n), np.zeros(n)], -1
       )  # the panel, closed
       pos.append((closed - pivot) @ r.T + pivot)
       perp = np.cross(axis, rng.normal(size=3))
-      a = _rot(perp / np.linalg.norm(perp), np.radians(bias_deg)) @ axis
+      a = rot(perp, np.radians(bias_deg)) @ axis
       jm = np.zeros((n, JM_CHANNELS))
       jm[:, JM_TYPE.start + 1] = 5.0
       jm[:, JM_AXIS] = a + 0.01 * rng.normal(size=(n, 3))

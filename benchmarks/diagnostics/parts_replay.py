@@ -6,7 +6,7 @@ post-processing settings on it without running the model again.
       --split test --checkpoint artsplat_jax/assets/tiny --out /work/replay/val_aa
   # 2. score settings (the `--post parts.*` keys of `artsplat evaluate`, without the prefix)
   python benchmarks/diagnostics/parts_replay.py score /work/replay/val_aa \
-      --set "" --set "split_link=best" --set "coincident_angle_deg=30,coincident_pivot=0.1"
+      --set "" --set "join_fragments=true" --set "coincident_angle_deg=30,coincident_pivot=0.1"
 
 `record` saves per object the merged Gaussians' joint map, birth state, centres and opacities
 (the inputs of `discover_parts` inside `reconstruction.postprocess`), the input view each merged
@@ -155,9 +155,10 @@ def score(args):
           )
         )
   print(
-    "| setting | split | objects | parts right | mean #pred | parts in >1 state | Ang_m | Pos_m |"
+    "| setting | split | objects | parts right | mean #pred | parts in >1 state | "
+    "parts from 1 view | Ang_m | Pos_m |"
   )
-  print("|---|---|---|---|---|---|---|---|")
+  print("|---|---|---|---|---|---|---|---|---|")
   for r in rows:
     print(
       f"| {r['setting']} | {r['split']} | {r['objects']} | {100 * r['right']:.0f}% | "

@@ -124,8 +124,8 @@ def write_urdf(
   part axis, limits covering [min(0, observed), max(observed)] (prismatic x scale), joint
   position q = theta (rad) / d (normalized units x scale) from the closed configuration, so
   q = 0 is closed; damping from URDF_DAMPING_TIME, at least URDF_MAX_GRAVITY_SPEED's. Each
-  child's visual mesh is the part at q = 0 in its link frame, so at q = 0 everything sits where the reconstruction is. Collision
-  geometry: convex pieces that leave a gap to every other link at q = 0 (`infer.collision`);
+  child's visual mesh is the part at q = 0 in its link frame, so at q = 0 everything sits where
+  the reconstruction is. Collision geometry: convex pieces that leave a gap to every other link at q = 0 (`infer.collision`);
   inertia from those pieces at URDF_DENSITY. A <mujoco> block lets MuJoCo's URDF importer
   find the meshes.
 

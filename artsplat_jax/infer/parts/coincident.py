@@ -10,6 +10,7 @@ import numpy as np
 from artsplat_jax.geometry.joints import JointType
 from artsplat_jax.infer.parts.confidence import make_part
 from artsplat_jax.infer.parts.datatypes import Part, PartConfig
+from artsplat_jax.infer.parts.fitting import line_offset
 
 __all__ = ["merge_coincident_parts"]
 
@@ -22,8 +23,7 @@ def _coincide(a: Part, b: Part, cfg: PartConfig) -> bool:
   if np.degrees(np.arccos(cos)) > cfg.coincident_angle_deg:
     return False
   if a.joint_type == JointType.REVOLUTE:
-    d = np.asarray(b.pivot, np.float64) - np.asarray(a.pivot, np.float64)
-    if np.linalg.norm(d - (d @ a.axis) * np.asarray(a.axis)) > cfg.coincident_pivot:
+    if line_offset(a.axis, a.pivot, b.pivot) > cfg.coincident_pivot:
       return False
   tol = cfg.coincident_value_rad if a.joint_type == JointType.REVOLUTE else cfg.coincident_value
   va, vb = np.asarray(a.values, np.float64), np.asarray(b.values, np.float64)

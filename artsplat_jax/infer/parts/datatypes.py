@@ -43,8 +43,8 @@ class PartConfig:
     parts whose joints agree this well are merged (`merge_coincident_parts`).
   join_fragments: join the one-state fragments of parts (`fragments.join_fragments`; needs the
     Gaussian centres; off by default, the paper's discovery: benchmarks/RESULTS.md, session 11,
-    has what it changes for the tiny model): fragments of one state overlapping in space (`fragment_overlap` of the
-    smaller one's Gaussians within `fragment_eps`), then fragments of different states paired by
+    has what it changes for the tiny model): parts of one type overlapping in space
+    (`fragment_overlap` of either one's Gaussians of a state within `fragment_eps`), then fragments of different states paired by
     joint agreement within `pair_angle_deg` / `pair_pivot`; one-state remnants holding less than
     `fragment_min_fraction` of the moving Gaussians join the base.
   seed: subsample seed (deterministic results).

@@ -14,7 +14,7 @@ import numpy as np
 from artsplat_jax.geometry.joints import JM_AXIS, JM_D, JM_PIVOT, JM_THETA, JointType, joint_info
 from artsplat_jax.infer.parts.datatypes import PartConfig
 
-__all__ = ["JointFit", "fit_joint", "same_joint", "closed_positions", "unit_rows"]
+__all__ = ["JointFit", "fit_joint", "same_joint", "line_offset", "closed_positions", "unit_rows"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,6 +86,14 @@ def fit_joint(jm, w, st, jtype, num_states) -> JointFit:
   return JointFit(axis, pivot, values, axis_spread, pivot_spread)
 
 
+def line_offset(axis, p, q) -> float:
+  """Distance between the parallel lines through points p and q [3] along unit `axis` [3]
+  (the part of q - p perpendicular to the axis)."""
+  axis = np.asarray(axis, np.float64)
+  d = np.asarray(q, np.float64) - np.asarray(p, np.float64)
+  return float(np.linalg.norm(d - (d @ axis) * axis))
+
+
 def same_joint(a, b, jtype, cfg: PartConfig) -> bool:
   """Do two fitted joints a, b = (axis, pivot) agree within cfg.merge_angle_deg (and, revolute,
   their axis lines within cfg.merge_distance)?"""
@@ -94,9 +102,7 @@ def same_joint(a, b, jtype, cfg: PartConfig) -> bool:
     return False
   if jtype == JointType.PRISMATIC:
     return True
-  d = b[1] - a[1]
-  perp = d - (d @ a[0]) * a[0]
-  return float(np.linalg.norm(perp)) <= cfg.merge_distance
+  return line_offset(a[0], a[1], b[1]) <= cfg.merge_distance
 
 
 def closed_positions(pos, jm, jtype, axis, pivot):

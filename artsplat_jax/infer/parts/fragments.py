@@ -27,6 +27,7 @@ import numpy as np
 from artsplat_jax.geometry.joints import JointType
 from artsplat_jax.infer.parts.confidence import make_part
 from artsplat_jax.infer.parts.datatypes import Part, PartConfig
+from artsplat_jax.infer.parts.fitting import line_offset
 
 __all__ = ["join_fragments"]
 
@@ -59,9 +60,7 @@ def _pair_cost(a: Part, b: Part, cfg: PartConfig) -> float:
     return np.inf
   cost = ang / max(cfg.pair_angle_deg, 1e-9)
   if a.joint_type == JointType.REVOLUTE:
-    d = np.asarray(b.pivot, np.float64) - np.asarray(a.pivot, np.float64)
-    ax = np.asarray(a.axis, np.float64)
-    dist = float(np.linalg.norm(d - (d @ ax) * ax))
+    dist = line_offset(a.axis, a.pivot, b.pivot)
     if dist > cfg.pair_pivot:
       return np.inf
     cost += dist / max(cfg.pair_pivot, 1e-9)
@@ -98,7 +97,7 @@ def join_fragments(
     g["states"] = frozenset(np.unique(state[g["mem"]]).tolist())
   changed = False
 
-  def join(i, j):  # j into i; returns the joined group
+  def join(i, j):  # group j into group i (j's slot becomes None)
     gi, gj = groups[i], groups[j]
     gi["mem"] = np.concatenate([gi["mem"], gj["mem"]])
     gi["states"] = gi["states"] | gj["states"]
@@ -154,7 +153,6 @@ def join_fragments(
   changed |= len(keep) != len(groups)
   if not changed:
     return labels, parts
-  _refit(keep, joint_map, weights, state, num_states, config)
   keep.sort(key=lambda g: (g["t"], -g["mem"].size))
   new_labels = np.zeros_like(labels)
   new_parts = []
@@ -177,7 +175,8 @@ def _root(alive, i):
 
 
 def _refit(groups, joint_map, weights, state, num_states, config):
-  """Fit the joint of every group whose part was invalidated by a join (index unused)."""
+  """Fit the joint of every group whose part was invalidated by a join (for step 2's pairing
+  costs; the index is a placeholder, the final parts are made afresh)."""
   m = state.shape[0]
   for g in groups:
     if g["part"] is None:
