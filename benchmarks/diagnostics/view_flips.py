@@ -20,8 +20,7 @@ more than 60 deg (quarter and half turns of near-symmetric objects), but the cri
 tell them: even the model's mostly right cameras leave 25-30% of each view's points contradicted
 by another view, and the oracle offsets are the more consistent assignment on 3 of the 9 objects
 with flips (1 of 9 without the silhouette tolerance); choosing by it raises the mean error
-from 19.6 to 72-80 deg. Not part of the
-package (benchmarks/RESULTS.md, session 12).
+from 19.6 to 72-80 deg. Not part of the package (benchmarks/RESULTS.md, session 12).
 """
 
 from __future__ import annotations
