@@ -4,37 +4,16 @@ pipeline deterministic and exactly resumable."""
 
 import numpy as np
 import pytest
+from helpers.data import build_store
 
-from artsplat_jax.data import build, cameras, pipeline
+from artsplat_jax.data import cameras, pipeline
 from artsplat_jax.data.pipeline import PipelineConfig, curriculum_views, view_spread_deg
 
 
 @pytest.fixture(scope="module")
 def root(tmp_path_factory):
-  r = tmp_path_factory.mktemp("cur") / "ds"
-  assert (
-    build.main(
-      [
-        "--out",
-        str(r),
-        "--train",
-        "6",
-        "--val",
-        "1",
-        "--test",
-        "0",
-        "--size",
-        "28",
-        "--states",
-        "3",
-        "--views",
-        "48",
-        "--workers",
-        "1",
-        "--no-progress",
-      ]
-    )
-    == 0
+  r = build_store(
+    tmp_path_factory.mktemp("cur") / "ds", train=6, val=1, test=0, size=28, states=3, views=48
   )
   return r
 

@@ -3,37 +3,16 @@
 import numpy as np
 import pytest
 import trimesh
+from helpers.data import build_store
 
-from artsplat_jax.data import build, pipeline, store
+from artsplat_jax.data import pipeline, store
 from artsplat_jax.data.pipeline import PipelineConfig
 
 
 @pytest.fixture(scope="module")
 def root(tmp_path_factory):
-  r = tmp_path_factory.mktemp("ds") / "ds"
-  assert (
-    build.main(
-      [
-        "--out",
-        str(r),
-        "--train",
-        "5",
-        "--val",
-        "1",
-        "--test",
-        "2",
-        "--size",
-        "28",
-        "--states",
-        "3",
-        "--views",
-        "5",
-        "--workers",
-        "1",
-        "--no-progress",
-      ]
-    )
-    == 0
+  r = build_store(
+    tmp_path_factory.mktemp("ds") / "ds", train=5, val=1, test=2, size=28, states=3, views=5
   )
   return r
 

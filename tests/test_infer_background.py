@@ -4,8 +4,8 @@ depth (as a model does) hold only the object."""
 
 import numpy as np
 import pytest
+from helpers.data import build_store
 
-from artsplat_jax.data import build
 from artsplat_jax.data.pipeline import load_eval_example
 from artsplat_jax.infer import background, export
 from artsplat_jax.infer.oracle import oracle_predictions
@@ -14,26 +14,8 @@ from artsplat_jax.infer.reconstruction import PostConfig, postprocess
 
 @pytest.fixture(scope="module")
 def example(tmp_path_factory):
-  root = tmp_path_factory.mktemp("bg") / "ds"
-  assert (
-    build.main(
-      [
-        "--out",
-        str(root),
-        "--test",
-        "1",
-        "--size",
-        "56",
-        "--workers",
-        "1",
-        "--seed",
-        "5",
-        "--categories",
-        "cabinet",
-        "--no-progress",
-      ]
-    )
-    == 0
+  root = build_store(
+    tmp_path_factory.mktemp("bg") / "ds", test=1, size=56, seed=5, categories="cabinet"
   )
   return load_eval_example(root, 0)
 

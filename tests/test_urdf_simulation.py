@@ -4,10 +4,10 @@ up agrees with the ground truth's; metric scale; collision pieces are disjoint."
 
 import numpy as np
 import pytest
+from helpers.data import build_store
 from helpers.infer import synthetic_preds
 from helpers.sim import simulate_at_rest
 
-from artsplat_jax.data import build
 from artsplat_jax.data.pipeline import load_eval_example
 from artsplat_jax.infer import collision, export, frame
 from artsplat_jax.infer.oracle import ORACLE_POST, oracle_predictions
@@ -24,26 +24,8 @@ def objects(tmp_path_factory):
   laptop (a lid on a horizontal hinge, which gravity pulls onto its limit)."""
   out = []
   for cat, seed in (("cabinet", 0), ("laptop", 3)):
-    root = tmp_path_factory.mktemp(cat) / "ds"
-    assert (
-      build.main(
-        [
-          "--out",
-          str(root),
-          "--test",
-          "1",
-          "--size",
-          "56",
-          "--workers",
-          "1",
-          "--seed",
-          str(seed),
-          "--categories",
-          cat,
-          "--no-progress",
-        ]
-      )
-      == 0
+    root = build_store(
+      tmp_path_factory.mktemp(cat) / "ds", test=1, size=56, seed=seed, categories=cat
     )
     ex = load_eval_example(root, 0)
     rec = postprocess(oracle_predictions(ex), ORACLE_POST)
