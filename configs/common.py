@@ -68,6 +68,7 @@ def base_config():
       pose=3.0,
       pose_object=0.0,
       pose_bins=0.0,
+      pose_bins_rel=0.0,
       depth=3.0,
       joint=5.0,
       consist=0.5,
@@ -109,6 +110,9 @@ def base_config():
   c.train.eval_batches = 2
   c.train.max_bad_steps = 20
   c.train.init_from = ""  # stage 2: a stage-1 work directory or an exported model folder
+  # Parameter-path prefixes that init_from (an exported model folder) may lack: those start
+  # from their initialization, e.g. ("view_rel_head",) for a head added to a trained model.
+  c.train.init_fresh = ()
 
   c.log = ml_collections.ConfigDict()
   c.log.tensorboard = False

@@ -43,6 +43,12 @@ No argument (or "baseline") is tiny stage 1 itself with the probe's logging. Mod
   viewjoints  the joint head predicts axis and pivot in each frame's own camera frame, fed that
               frame's camera-frame points, and the map is composed to camera 0's with the
               predicted camera (`model.joint_map_frame="view"`, geometry.joint_map_to_world)
+  relbins     (with bins, tokbins) a second head classifies each frame's azimuth relative to
+              frame 0's and the bins are read jointly with it
+              (`model.camera_view_bins_relative`, `losses.pose_bins_rel_loss`, weight 1); the
+              head may be missing from `train.init_from` (`train.init_fresh`)
+  camhead     train only the camera group (camera head, viewpoint and relative bins): a new
+              camera head learns on a trained model's tokens, every other output unchanged
   objpoints   the point-map loss in the object frame (`loss.points.frame="object"`, NOCS-style
               canonical coordinates per pixel; with `points`): dense per-pixel supervision of
               the object's orientation in each image
@@ -123,6 +129,16 @@ def _viewjoints(c):
   c.model.overrides["joint_map_frame"] = "view"
 
 
+def _camhead(c):
+  c.model.overrides["trainable_groups"] = ("camera",)
+
+
+def _relbins(c):
+  c.model.overrides["camera_view_bins_relative"] = True
+  c.loss.weights.pose_bins_rel = 1.0
+  c.train.init_fresh = ("view_rel_head",)
+
+
 def _objpoints(c):
   c.loss.points.frame = "object"
 
@@ -168,6 +184,8 @@ MODIFICATIONS = dict(
   tokbins=_tokbins,
   widestem=_widestem,
   viewjoints=_viewjoints,
+  relbins=_relbins,
+  camhead=_camhead,
 )
 # order of application: dims before the modules that read them
 _ORDER = (
@@ -184,6 +202,8 @@ _ORDER = (
   "bins",
   "tokbins",
   "viewjoints",
+  "relbins",
+  "camhead",
   "objpoints",
   "pose_first",
   "pose_only",

@@ -29,6 +29,7 @@ def test_config_builds_model_config(name):
     "pose",
     "pose_object",
     "pose_bins",
+    "pose_bins_rel",
     "depth",
     "joint",
     "consist",
@@ -58,9 +59,10 @@ def test_paper_hyperparameters_in_full_configs():
   # the from-scratch auxiliaries and curricula (issue 13) stay off at paper scale
   for c in (c1, c2):
     assert c.loss.weights.points == 0.0 and c.loss.weights.pose_object == 0.0
-    assert c.loss.weights.pose_bins == 0.0
+    assert c.loss.weights.pose_bins == 0.0 and c.loss.weights.pose_bins_rel == 0.0
     m = loop.model_config(c)
     assert not m.camera_object_frame and m.camera_view_bins == () and m.patch_embed == "dino"
+    assert not m.camera_view_bins_relative and c.train.init_fresh == ()
     assert c.data.view_curriculum is None and c.data.max_joints is None
     assert not loop.model_config(c).use_point_head
   assert c2.loss.weights.rgb == 1.0 and c2.loss.rgb.lpips_weight == 0.1

@@ -75,3 +75,31 @@ def test_bad_init_from_is_a_clear_error(trained, tmp_path):
   np.savez(other / "params.npz", **stored)
   with pytest.raises(ValueError, match="parameters do not match"):
     loop.warm_start_params(other, fresh, cfg)
+
+
+def test_init_fresh_lets_named_parameters_start_from_their_initialization(trained, tmp_path):
+  """`train.init_fresh`: an export that lacks a head (here: one the test drops) warm-starts a
+  model with it when the head's path prefix is named, and only then; other parameters still
+  come from the export, the named ones keep the initialization; a work directory is refused."""
+  c, setup, workdir, exported, want = trained
+  fresh = setup.state
+  stored = dict(np.load(exported / "params.npz"))
+  head = sorted(stored)[0].split("/")[0]
+  other = tmp_path / "lacks_head"
+  other.mkdir()
+  (other / "config.json").write_text((exported / "config.json").read_text())
+  np.savez(other / "params.npz", **{k: v for k, v in stored.items() if not k.startswith(head)})
+  with pytest.raises(ValueError, match="parameters do not match"):
+    loop.warm_start_params(other, fresh, setup.model_cfg)
+  with pytest.raises(ValueError, match="parameters do not match"):  # a prefix, not a substring
+    loop.warm_start_params(other, fresh, setup.model_cfg, (head[:-1],))
+  got, _ = loop.warm_start_params(other, fresh, setup.model_cfg, (head,))
+  flat_got = checkpoint_formats.flat_params(got)
+  flat_want = checkpoint_formats.flat_params(want)
+  flat_init = checkpoint_formats.flat_params(checkpoint_formats.init(setup.model_cfg, 0)[1])
+  assert any(k.startswith(head + "/") for k in flat_got)
+  for k, v in flat_got.items():
+    ref = flat_init[k] if k.startswith(head + "/") else flat_want[k]
+    np.testing.assert_array_equal(np.asarray(v), np.asarray(ref).astype(v.dtype))
+  with pytest.raises(ValueError, match="exported model folder"):
+    loop.warm_start_params(workdir, fresh, setup.model_cfg, (head,))

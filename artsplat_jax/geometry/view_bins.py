@@ -92,3 +92,43 @@ def bins_to_angles(logits_az, logits_el):
 def bins_to_rotation(logits_az, logits_el):
   """w2c rotation [..., 3, 3] of the predicted bins (`bins_to_angles`, `look_at_rotation`)."""
   return look_at_rotation(*bins_to_angles(logits_az, logits_el))
+
+
+# --- relative azimuth (`model.camera_view_bins_relative`)
+# Bin k of the relative azimuth of frame n to frame 0 (az_n − az_0, wrapped) is centred at
+# k·2π/num_az, so that a frame-0 bin b0 and relative bin k give exactly the absolute bin
+# (b0 + k) mod num_az.
+
+
+def relative_bin_targets(rel, num_az: int, sigma: float = 1.0):
+  """Soft class targets [..., num_az] of relative azimuths rel [...] (radians): Gaussians of
+  `sigma` bins around rel on the circular grid k·2π/num_az, normalized."""
+  w = 2 * jnp.pi / num_az
+  c = jnp.arange(num_az) * w
+  d = jnp.angle(jnp.exp(1j * (rel[..., None] - c)))
+  s = max(float(sigma), 1e-3)
+  return jax.nn.softmax(-0.5 * (d / (s * w)) ** 2, axis=-1)
+
+
+def combine_relative_bins(logits_az, logits_rel):
+  """Azimuth logits [N, A] of N frames read jointly with their relative-azimuth logits
+  logits_rel [N, A] (frame n's azimuth minus frame 0's; row 0 unused).
+
+  Frame 0's bin b0 is scored by the joint log-likelihood
+    L(b0) = log p_0(b0) + Σ_{n≥1} log Σ_b p_n(b) r_n((b − b0) mod A),
+  the most likely b0* = argmax L is taken (no gradient), and frame n ≥ 1's azimuth logits become
+  log p_n(b) + log r_n((b − b0*) mod A): a frame whose own bins hold two modes (a near-symmetric
+  object seen from the front or the back) takes the one its relation to frame 0 agrees with.
+  Row 0 of the result is L itself, so `bins_to_angles` reads b0* with its neighbours. Finite
+  for any finite logits (log-softmax throughout). -> [N, A]."""
+  logits_az, logits_rel = jax.lax.stop_gradient((logits_az, logits_rel))
+  la = jax.nn.log_softmax(logits_az, -1)  # [N, A]
+  lr = jax.nn.log_softmax(logits_rel, -1)
+  A = la.shape[-1]
+  idx = (jnp.arange(A)[None, :] - jnp.arange(A)[:, None]) % A  # [b0, b] -> (b − b0) mod A
+  # pair[n, b0, b] = log p_n(b) + log r_n((b − b0) mod A)
+  pair = la[1:, None, :] + lr[1:][:, idx]
+  score = la[0] + jnp.sum(jax.scipy.special.logsumexp(pair, -1), 0)  # [A]
+  b0 = jnp.argmax(score)
+  rest = pair[:, b0, :]  # [N − 1, A]
+  return jnp.concatenate([score[None], rest], 0)

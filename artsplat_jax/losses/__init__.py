@@ -12,7 +12,12 @@ from artsplat_jax.losses.consistency import consistency_loss, part_means
 from artsplat_jax.losses.depth import depth_loss, gradient_loss
 from artsplat_jax.losses.joint import joint_loss
 from artsplat_jax.losses.points import points_loss
-from artsplat_jax.losses.pose import pose_bins_loss, pose_loss, pose_object_loss
+from artsplat_jax.losses.pose import (
+  pose_bins_loss,
+  pose_bins_rel_loss,
+  pose_loss,
+  pose_object_loss,
+)
 from artsplat_jax.losses.render import render_loss, render_states, rgb_loss
 from artsplat_jax.losses.smooth import smooth_loss
 
@@ -20,12 +25,14 @@ from artsplat_jax.losses.smooth import smooth_loss
 # f(preds, batch, sub_cfg) -> dict holding at least the term's own key; `rgb` also takes the
 # LPIPS weights. `points` (VGGT's point-map loss) and `pose_object` (the camera loss on the
 # head's object-frame cameras, with `model.camera_object_frame`) and `pose_bins` (the
-# viewpoint-bin cross-entropy, with `model.camera_view_bins`) are auxiliaries outside the
+# viewpoint-bin cross-entropy, with `model.camera_view_bins`) and `pose_bins_rel` (the
+# relative-azimuth one, with `model.camera_view_bins_relative`) are auxiliaries outside the
 # paper, off by default.
 _TERMS = {
   "pose": (pose_loss, "pose"),
   "pose_object": (pose_object_loss, "pose"),
   "pose_bins": (pose_bins_loss, None),
+  "pose_bins_rel": (pose_bins_rel_loss, None),
   "depth": (depth_loss, "depth"),
   "joint": (joint_loss, "joint"),
   "consist": (consistency_loss, None),
@@ -79,6 +86,7 @@ __all__ = [
   "points_loss",
   "pose_loss",
   "pose_bins_loss",
+  "pose_bins_rel_loss",
   "pose_object_loss",
   "render_loss",
   "render_states",

@@ -129,3 +129,33 @@ def pose_bins_loss(preds, batch, cfg=None):
   ce_a = -jnp.mean(jnp.sum(ta * jax.nn.log_softmax(la, -1), -1))
   ce_e = -jnp.mean(jnp.sum(te * jax.nn.log_softmax(le, -1), -1))
   return {"pose_bins_az": ce_a, "pose_bins_el": ce_e, "pose_bins": ce_a + ce_e}
+
+
+def pose_bins_rel_loss(preds, batch, cfg=None):
+  """Cross-entropy of the relative-azimuth bins (`model.camera_view_bins_relative`, an auxiliary
+  outside the paper) against the GT object-frame azimuth of each frame minus frame 0's
+  (geometry/view_bins.py `relative_bin_targets`, soft targets of VIEW_BIN_SIGMA bins), averaged
+  over frames 1..N−1 (frame 0's is 0 by definition).
+
+  Args:
+    preds: with `view_logits_rel` [S, V, A].
+    batch: `object_extrinsics` [S, V, 3, 4] (object-frame w2c).
+    cfg: unused.
+
+  Returns:
+    dict: pose_bins_rel (mean cross-entropy, nats; 0 for a single frame).
+  """
+  del cfg
+  lr = field(preds, "view_logits_rel")
+  if lr is None:
+    raise ValueError(
+      "pose_bins_rel_loss: the model has no relative bins (set model.camera_view_bins_relative)"
+    )
+  if "object_extrinsics" not in batch:
+    raise ValueError("pose_bins_rel_loss: the batch has no object_extrinsics (data.example)")
+  A = lr.shape[-1]
+  az, _ = view_bins.view_angles(batch["object_extrinsics"][..., :3, :3])
+  az, lr = az.reshape(-1), lr.reshape(-1, A)
+  target = view_bins.relative_bin_targets(az[1:] - az[0], A, VIEW_BIN_SIGMA)
+  ce = -jnp.sum(target * jax.nn.log_softmax(lr[1:], -1), -1)
+  return {"pose_bins_rel": jnp.mean(ce) if ce.shape[0] else jnp.zeros((), jnp.float32)}

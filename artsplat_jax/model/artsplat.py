@@ -30,7 +30,7 @@ from artsplat_jax.geometry import (
   unproject_depth,
   wxyz_to_xyzw,
 )
-from artsplat_jax.geometry.view_bins import bins_to_rotation
+from artsplat_jax.geometry.view_bins import bins_to_rotation, combine_relative_bins
 from artsplat_jax.model.aggregator import Aggregator
 from artsplat_jax.model.config import ModelConfig
 from artsplat_jax.model.csa import CrossStateAttention
@@ -38,7 +38,7 @@ from artsplat_jax.model.heads.camera import CameraHead
 from artsplat_jax.model.heads.dpt import activate_depth, activate_points, dpt_head_from_cfg
 from artsplat_jax.model.heads.gaussian import GaussianHead
 from artsplat_jax.model.heads.joint import JointHead
-from artsplat_jax.model.heads.view_bins import ViewBinsTokenHead
+from artsplat_jax.model.heads.view_bins import ViewBinsTokenHead, ViewPairBinsHead
 from artsplat_jax.model.layers import AbstractRngs, Linear, NumpyRngs
 
 
@@ -54,7 +54,8 @@ class Predictions:
   from VGGT's point head; pose_enc_object_list [T,S,V,9], the head's cameras in its shared
   object-centred frame (`camera_object_frame`; pose_enc_list is then composed from it);
   view_logits_az [S,V,A] / view_logits_el [S,V,E], the viewpoint-bin logits of
-  `camera_view_bins` (the last object-frame rotation is theirs);
+  `camera_view_bins` (the last object-frame rotation is theirs); view_logits_rel [S,V,A], the
+  azimuth relative to frame 0 of `camera_view_bins_relative` (the bins are then read with it);
   aggregator layer outputs `tokens` [L,S,V,P,2C] with `return_tokens=True`.
   """
 
@@ -74,6 +75,7 @@ class Predictions:
   pose_enc_object_list: Optional[jnp.ndarray] = None
   view_logits_az: Optional[jnp.ndarray] = None
   view_logits_el: Optional[jnp.ndarray] = None
+  view_logits_rel: Optional[jnp.ndarray] = None
   tokens: Optional[jnp.ndarray] = None
 
 
@@ -130,6 +132,18 @@ class ArtSplat(nnx.Module):
       else:
         view_bins_head = Linear(cfg.token_dim, nb, **kw)
     self.view_bins_head = view_bins_head
+    view_rel_head = None
+    if cfg.camera_view_bins_relative:
+      grid = (cfg.img_size // cfg.patch_size) ** 2
+      view_rel_head = ViewPairBinsHead(
+        cfg.token_dim,
+        grid,
+        cfg.camera_view_bins[0],
+        rngs=rngs,
+        dtype=cfg.head_dtype,
+        param_dtype=cfg.param_dtype,
+      )
+    self.view_rel_head = view_rel_head
     self.depth_head = dpt_head_from_cfg(cfg, 2, cfg.depth_head_features_2, rngs)
     self.point_head = (
       dpt_head_from_cfg(cfg, 4, cfg.depth_head_features_2, rngs) if cfg.use_point_head else None
@@ -161,7 +175,7 @@ class ArtSplat(nnx.Module):
     enc_list, feats = self.camera_head(
       tokens[-1][:, 0], cfg.camera_iterations, return_features=True
     )
-    view_az = view_el = None
+    view_az = view_el = view_rel = None
     if cfg.camera_view_bins:
       na = cfg.camera_view_bins[0]
       if cfg.camera_view_bins_readout == "tokens":
@@ -169,11 +183,15 @@ class ArtSplat(nnx.Module):
       else:
         logits = self.view_bins_head(feats).astype(jnp.float32)  # [N, A + E]
       view_az, view_el = logits[:, :na], logits[:, na:]
+      read_az = view_az
+      if self.view_rel_head is not None:
+        view_rel = self.view_rel_head(tokens[-1][:, ps:], feats)  # [N, A], fp32
+        read_az = combine_relative_bins(view_az, view_rel)
       # The last iteration's object-frame rotation is the predicted viewpoint's (no gradient:
       # the bins learn from their cross-entropy, `losses.pose_bins_loss`); its translation
       # stays the head's (a camera looking at the origin has t = (0, 0, distance) whatever
       # its rotation).
-      q = wxyz_to_xyzw(rotmat_to_quat(bins_to_rotation(view_az, view_el)))
+      q = wxyz_to_xyzw(rotmat_to_quat(bins_to_rotation(read_az, view_el)))
       enc_list = enc_list.at[-1, :, 3:7].set(q)
     enc_object = None
     if cfg.camera_object_frame:
@@ -252,6 +270,7 @@ class ArtSplat(nnx.Module):
       ),
       view_logits_az=None if view_az is None else sv(view_az),
       view_logits_el=None if view_el is None else sv(view_el),
+      view_logits_rel=None if view_rel is None else sv(view_rel),
       tokens=(
         jnp.stack(tokens).reshape((len(tokens), S, V) + tokens[0].shape[1:])
         if return_tokens

@@ -167,10 +167,12 @@ def save_npz(path, cfg: ModelConfig, params) -> Path:
   return path
 
 
-def load_npz(path, cfg: ModelConfig):
+def load_npz(path, cfg: ModelConfig, fresh=()):
   """(graphdef, params) of `path/params.npz` for `cfg`: every parameter of `init(cfg)` must be
   stored with its shape (ValueError otherwise), cast to the parameter's dtype;
-  CorruptCheckpointError for a truncated or damaged file."""
+  CorruptCheckpointError for a truncated or damaged file. Parameters whose path starts with one
+  of the prefixes `fresh` (e.g. "view_rel_head") may be absent and keep `init(cfg, 0)`'s
+  values (a head added to a trained model)."""
   path = Path(path)
   npz = path / "params.npz"
 
@@ -186,7 +188,9 @@ def load_npz(path, cfg: ModelConfig):
   except _NPZ_ERRORS as e:
     raise damaged(e) from None
   flat = flat_params(params)
-  absent = sorted(set(flat) - names)
+  fresh = tuple(f.rstrip("/") for f in fresh)
+  new = {k for k in set(flat) - names if any(k == f or k.startswith(f + "/") for f in fresh)}
+  absent = sorted(set(flat) - names - new)
   extra = sorted(names - set(flat))
   if absent or extra:
     raise ValueError(
@@ -196,6 +200,8 @@ def load_npz(path, cfg: ModelConfig):
     )
 
   def take(p, leaf):
+    if param_path(p) in new:
+      return leaf
     try:
       arr = stored[param_path(p)]
     except _NPZ_ERRORS as e:

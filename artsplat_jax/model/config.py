@@ -22,7 +22,7 @@ DEFAULT_GROUP_RULES: Tuple[Tuple[str, str], ...] = (
   ("dino", r"^aggregator/patch_embed/(?!.*/lora_[ab]$)"),
   ("state_tokens", r"^aggregator/state_token$"),
   ("aggregator", r"^aggregator/(?!patch_embed/)(?!state_token$)(?!.*/lora_[ab]$)"),
-  ("camera", r"^(camera_head|view_bins_head)/"),
+  ("camera", r"^(camera_head|view_bins_head|view_rel_head)/"),
   ("depth", r"^depth_head/"),
   ("point", r"^point_head/"),
   ("gaussian", r"^gaussian_param_head/"),
@@ -85,6 +85,12 @@ class ModelConfig:
   # "tokens" (also a spatial read of the frame's last-layer patch tokens, heads/view_bins.py;
   # fixes the token grid to img_size / patch_size).
   camera_view_bins_readout: str = "camera"
+  # With camera_view_bins: a second head (heads/view_bins.py `ViewPairBinsHead`) classifies each
+  # frame's azimuth relative to frame 0's, and the frames' azimuths are read jointly with it
+  # (geometry/view_bins.py `combine_relative_bins`): a frame whose own bins cannot tell the
+  # front of a near-symmetric object from its back takes the mode its relation to frame 0
+  # agrees with. Reads the token grid (img_size / patch_size). Tiny-config option (issue 13).
+  camera_view_bins_relative: bool = False
   # --- DPT heads (depth, point, Gaussian, joint share the layout)
   dpt_features: int = 256
   dpt_out_channels: Tuple[int, int, int, int] = (256, 512, 1024, 1024)
@@ -177,6 +183,13 @@ class ModelConfig:
     ):
       bad(
         "camera_view_bins_readout 'tokens' needs camera_view_bins and img_size divisible by "
+        f"patch_size, got bins {self.camera_view_bins!r}, {self.img_size} / {self.patch_size}"
+      )
+    if self.camera_view_bins_relative and (
+      not self.camera_view_bins or self.img_size % self.patch_size
+    ):
+      bad(
+        "camera_view_bins_relative needs camera_view_bins and img_size divisible by "
         f"patch_size, got bins {self.camera_view_bins!r}, {self.img_size} / {self.patch_size}"
       )
     if self.patch_embed not in ("conv", "dino", "conv_stem"):

@@ -170,7 +170,7 @@ def evaluate(setup: Setup, config, state):
   return {k: v / n for k, v in acc.items()}
 
 
-def warm_start_params(init_from, state, model_cfg):
+def warm_start_params(init_from, state, model_cfg, fresh=()):
   """The parameters a fresh run starts from (`train.init_from`) -> (params, description).
 
   init_from: a work directory (its newest checkpoint's parameters: their EMA when it kept one),
@@ -178,20 +178,30 @@ def warm_start_params(init_from, state, model_cfg):
   artsplat_jax.train.export`, e.g. the bundled one; or model_config.json + params/ from
   convert-weights), so that a later stage or a continued run can start from a shipped model
   when the work directory is gone. Either must hold every parameter of `model_cfg` with its
-  shape (a clear error otherwise). The optimizer state starts fresh. params come back with
-  `state.params`' dtypes and shardings.
+  shape (a clear error otherwise), except, for an exported folder, parameters under the
+  path prefixes `fresh` (`train.init_fresh`), which keep their initialization. The optimizer
+  state starts fresh. params come back with `state.params`' dtypes and shardings.
   """
   from artsplat_jax.model import checkpoint_formats
 
   path = Path(init_from)
   orbax = checkpoint_formats.is_orbax_format(path)
   if not (path / "checkpoints").is_dir() and (orbax or (path / "params.npz").is_file()):
-    load = checkpoint_formats.load_params if orbax else checkpoint_formats.load_npz
-    _, loaded = load(path, model_cfg)
+    if orbax and fresh:
+      raise ValueError(f"train.init_fresh needs a params.npz export, {path} is orbax-format")
+    if orbax:
+      _, loaded = checkpoint_formats.load_params(path, model_cfg)
+    else:
+      _, loaded = checkpoint_formats.load_npz(path, model_cfg, fresh)
     params = jax.tree.map(
       lambda new, old: jax.device_put(new.astype(old.dtype), old.sharding), loaded, state.params
     )
     return params, f"exported model {path}"
+  if fresh:
+    raise ValueError(
+      f"train.init_fresh={tuple(fresh)} needs train.init_from to be an exported model folder "
+      f"(python -m artsplat_jax.train.export), got the work directory {init_from}"
+    )
   src = Checkpointer(path / "checkpoints", async_save=False)
   src_step = src.latest_step()
   if src_step is None:
@@ -257,7 +267,9 @@ def run(config, workdir):
       )
       return last
   elif config.train.init_from:
-    params, source = warm_start_params(config.train.init_from, state, setup.model_cfg)
+    params, source = warm_start_params(
+      config.train.init_from, state, setup.model_cfg, tuple(config.train.get("init_fresh", ()))
+    )
     state = state.replace(params=params)
     print(f"[train] initialised parameters from {source}", flush=True)
 

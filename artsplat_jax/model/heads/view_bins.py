@@ -11,6 +11,16 @@ that only through RoPE's relative phases; a flatten keeps it as position. Per fr
 
 The flatten ties the head to one token grid (h, w) = img_size / patch_size; other sizes are a
 clear error. Params `norm`, `token_proj`, `spatial`, `camera`, `out` (group "camera").
+
+`ViewPairBinsHead` (`model.camera_view_bins_relative`) classifies each frame's azimuth relative
+to frame 0's (bins of geometry/view_bins.py `relative_bin_targets`) from the same per-frame
+read, paired siamese-style with frame 0's:
+
+  h_n = ReLU(Linear(flatten(Linear(LayerNorm(patches_n)))) + Linear(feats_n))   [hidden]
+  logits_n = Linear(ReLU(Linear([h_n, h_0, h_n · h_0])))                          [A]
+
+The product term lets one layer compare the two frames feature by feature. Params `norm`,
+`token_proj`, `spatial`, `camera`, `pair`, `out` (group "camera").
 """
 
 from __future__ import annotations
@@ -56,3 +66,42 @@ class ViewBinsTokenHead(nnx.Module):
     t = self.token_proj(self.norm(patches))  # [N, P, k]
     h = self.spatial(t.reshape(N, -1)) + self.camera(feats)
     return self.out(jax.nn.relu(h)).astype(jnp.float32)
+
+
+class ViewPairBinsHead(nnx.Module):
+  """Shapes: patches [N, h·w, 2C], feats [N, 2C] -> relative-azimuth logits [N, num_az] (fp32)
+  of frame n to frame 0 (row 0 compares frame 0 with itself; the loss leaves it out)."""
+
+  def __init__(
+    self,
+    dim_in: int,
+    num_patches: int,
+    num_az: int,
+    *,
+    rngs: nnx.Rngs,
+    token_channels: int = 16,
+    hidden: int = 256,
+    dtype="float32",
+    param_dtype="float32",
+  ):
+    kw = dict(rngs=rngs, dtype=dtype, param_dtype=param_dtype)
+    self.num_patches = num_patches
+    self.norm = LayerNorm(dim_in, 1e-5, param_dtype=param_dtype)
+    self.token_proj = Linear(dim_in, token_channels, **kw)
+    self.spatial = Linear(num_patches * token_channels, hidden, **kw)
+    self.camera = Linear(dim_in, hidden, bias=False, **kw)
+    self.pair = Linear(3 * hidden, hidden, **kw)
+    self.out = Linear(hidden, num_az, **kw)
+
+  def __call__(self, patches, feats):
+    N, P, _ = patches.shape
+    if P != self.num_patches:
+      raise ValueError(
+        f"ViewPairBinsHead: {P} patch tokens per frame, built for {self.num_patches} "
+        "(the relative bins read the token grid: frames must be img_size × img_size)"
+      )
+    t = self.token_proj(self.norm(patches))  # [N, P, k]
+    h = jax.nn.relu(self.spatial(t.reshape(N, -1)) + self.camera(feats))  # [N, hidden]
+    h0 = jnp.broadcast_to(h[:1], h.shape)
+    z = jax.nn.relu(self.pair(jnp.concatenate([h, h0, h * h0], -1)))
+    return self.out(z).astype(jnp.float32)
