@@ -49,6 +49,8 @@ No argument (or "baseline") is tiny stage 1 itself with the probe's logging. Mod
               head may be missing from `train.init_from` (`train.init_fresh`)
   camhead     train only the camera group (camera head, viewpoint and relative bins): a new
               camera head learns on a trained model's tokens, every other output unchanged
+  jointhead   train only the joint head and the CSA (their losses alone: joint, consistency,
+              smoothness; rgb if the stage has it), on a trained model's tokens and cameras
   objpoints   the point-map loss in the object frame (`loss.points.frame="object"`, NOCS-style
               canonical coordinates per pixel; with `points`): dense per-pixel supervision of
               the object's orientation in each image
@@ -133,6 +135,12 @@ def _camhead(c):
   c.model.overrides["trainable_groups"] = ("camera",)
 
 
+def _jointhead(c):
+  c.model.overrides["trainable_groups"] = ("joint", "csa")
+  for k in ("pose", "pose_object", "pose_bins", "pose_bins_rel", "depth", "points"):
+    c.loss.weights[k] = 0.0
+
+
 def _relbins(c):
   c.model.overrides["camera_view_bins_relative"] = True
   c.loss.weights.pose_bins_rel = 1.0
@@ -186,6 +194,7 @@ MODIFICATIONS = dict(
   viewjoints=_viewjoints,
   relbins=_relbins,
   camhead=_camhead,
+  jointhead=_jointhead,
 )
 # order of application: dims before the modules that read them
 _ORDER = (
@@ -204,6 +213,7 @@ _ORDER = (
   "viewjoints",
   "relbins",
   "camhead",
+  "jointhead",
   "objpoints",
   "pose_first",
   "pose_only",

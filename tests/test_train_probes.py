@@ -54,8 +54,29 @@ def test_modifications_change_only_their_part():
   assert tiny_probe.get_config("ema").optim.ema_decay == 0.999 and "ema_decay" not in base.optim
   assert loop.model_config(tiny_probe.get_config("viewjoints")).joint_map_frame == "view"
   assert loop.model_config(base).joint_map_frame == "first"
+  rb = tiny_probe.get_config("half+stem+objframe+bins+tokbins+relbins")
+  assert loop.model_config(rb).camera_view_bins_relative and rb.loss.weights.pose_bins_rel == 1.0
+  assert rb.train.init_fresh == ("view_rel_head",) and base.train.init_fresh == ()
+  assert not loop.model_config(base).camera_view_bins_relative
+  assert loop.model_config(tiny_probe.get_config("camhead")).trainable_groups == ("camera",)
+  jh = tiny_probe.get_config("jointhead")
+  assert loop.model_config(jh).trainable_groups == ("joint", "csa")
+  assert (jh.loss.weights.pose, jh.loss.weights.depth, jh.loss.weights.joint) == (0, 0, 5)
   with pytest.raises(ValueError, match="unknown modifications"):
     tiny_probe.get_config("points+pointz")
+
+
+def _moved_groups(setup, state):
+  """{parameter group: whether any of its parameters changed since the initialization}."""
+  groups = model_lib.param_groups(setup.initial_params, setup.model_cfg)
+  moved = {}
+  for g, a, b in zip(
+    jax.tree.leaves(groups),
+    jax.tree.leaves(setup.initial_params),
+    jax.tree.leaves(jax.device_get(state.params)),
+  ):
+    moved[g] = moved.get(g, False) or bool(np.any(a != b))
+  return moved
 
 
 def test_pose_first_points_probe_trains_the_point_head_not_the_joint_head():
@@ -71,15 +92,20 @@ def test_pose_first_points_probe_trains_the_point_head_not_the_joint_head():
   mesh = sh.make_mesh(1, 1, devices=jax.devices()[:1])
   setup, state, ms = run_steps(c, mesh, 2)
   assert "points" in ms[0] and "joint" not in ms[0] and np.isfinite(ms[-1]["total"])
-  groups = model_lib.param_groups(setup.initial_params, setup.model_cfg)
-  moved = {}
-  for g, a, b in zip(
-    jax.tree.leaves(groups),
-    jax.tree.leaves(setup.initial_params),
-    jax.tree.leaves(jax.device_get(state.params)),
-  ):
-    moved[g] = moved.get(g, False) or bool(np.any(a != b))
+  moved = _moved_groups(setup, state)
   assert moved["point"] and moved["camera"] and moved["depth"]
+
+
+def test_camera_head_probe_moves_only_the_camera_group():
+  """`camhead`: a run that trains only the camera group leaves every other parameter as it was
+  (the depth, Gaussian and joint outputs of the model it starts from stay the same)."""
+  c = smoke_config()
+  c.model.overrides["trainable_groups"] = ("camera",)
+  mesh = sh.make_mesh(1, 1, devices=jax.devices()[:1])
+  setup, state, ms = run_steps(c, mesh, 2)
+  assert np.isfinite(ms[-1]["total"])
+  moved = _moved_groups(setup, state)
+  assert moved.pop("camera") and not any(moved.values()), moved
 
 
 def _probes():

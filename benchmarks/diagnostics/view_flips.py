@@ -6,6 +6,8 @@ the right mode? Record the model's per-frame cameras once, then score choices of
       --split test --checkpoint artsplat_jax/assets/tiny --out /work/flips/val_aa
   # 2. score: per-frame rotation error of the model's cameras and of the chosen ones
   python benchmarks/diagnostics/view_flips.py score /work/flips/val_aa [/work/flips/val_bb]
+  # 3. bins: the viewpoint bins read alone or with the relative bins (`relbins` models)
+  python benchmarks/diagnostics/view_flips.py bins /work/flips/val_aa [/work/flips/val_bb]
 
 `record` saves per object the model-resolution images and foreground masks, the predicted depth,
 intrinsics, object-frame cameras and viewpoint-bin logits, and the GT cameras (camera 0 frame).
@@ -257,6 +259,7 @@ def record(args):
       enc_object=np.asarray(p.pose_enc_object_list[-1]),
       logits_az=np.asarray(p.view_logits_az),
       logits_el=np.asarray(p.view_logits_el),
+      **({} if p.view_logits_rel is None else {"logits_rel": np.asarray(p.view_logits_rel)}),
       gt_extrinsics=np.asarray(ex["extrinsics"], np.float32),
     )
 
@@ -322,6 +325,72 @@ def score(args):
     )
 
 
+def _bins_extrinsics(d, logits_az):
+  """Relative cameras [N, 3, 4] of azimuth logits [N, A] read with the recorded elevation logits
+  and head translations (as the model composes them)."""
+  import jax.numpy as jnp
+
+  from artsplat_jax.geometry import rotmat_to_quat, wxyz_to_xyzw
+  from artsplat_jax.geometry.view_bins import bins_to_rotation
+
+  el = d["logits_el"].reshape(-1, d["logits_el"].shape[-1])
+  R = bins_to_rotation(jnp.asarray(logits_az), jnp.asarray(el))
+  enc = d["enc_object"].reshape(-1, 9).copy()
+  enc[:, 3:7] = np.asarray(wxyz_to_xyzw(rotmat_to_quat(R)))
+  return _relative_to_first(_w2c_from_encoding(enc))
+
+
+def bins(args):
+  """Rotation error of the model's cameras, of its viewpoint bins read alone, and of them read
+  jointly with the relative bins (when recorded); and how often each says the azimuth of frame
+  n relative to frame 0 within one bin (10 deg for 36 bins)."""
+  import jax.numpy as jnp
+
+  from artsplat_jax.geometry import view_bins as vb
+
+  files = sorted(f for d in args.recordings for f in Path(d).glob("*.npz"))
+  if not files:
+    raise SystemExit(f"no recordings (*.npz) in {args.recordings}")
+  errs = {"model": [], "bins alone": [], "bins + relative": []}
+  hits = {"bins alone": [], "relative head": []}
+  for f in files:
+    d = np.load(f)
+    A = d["logits_az"].shape[-1]
+    la = d["logits_az"].reshape(-1, A)
+    errs["model"].append(_rot_err(d["extrinsics"], d["gt_extrinsics"]))
+    errs["bins alone"].append(_rot_err(_bins_extrinsics(d, la), d["gt_extrinsics"]))
+    gt_az, _ = vb.view_angles(jnp.asarray(_gt_object_rotations(d)))
+    gt_rel = np.asarray(gt_az[1:] - gt_az[0])
+    w = 2 * np.pi / A
+    centres = np.asarray(vb.bin_centres(A, 2)[0])
+    abs_rel = centres[la.argmax(-1)[1:]] - centres[la.argmax(-1)[0]]
+    hits["bins alone"].append(np.abs(np.angle(np.exp(1j * (abs_rel - gt_rel)))) <= w * 1.01)
+    if "logits_rel" in d:
+      lr = d["logits_rel"].reshape(-1, A)
+      joint = np.asarray(vb.combine_relative_bins(jnp.asarray(la), jnp.asarray(lr)))
+      errs["bins + relative"].append(_rot_err(_bins_extrinsics(d, joint), d["gt_extrinsics"]))
+      rel = lr.argmax(-1)[1:] * w
+      hits["relative head"].append(np.abs(np.angle(np.exp(1j * (rel - gt_rel)))) <= w * 1.01)
+  print("| cameras read from | frames | rot° | >60° |")
+  print("|---|---|---|---|")
+  for k, v in errs.items():
+    if v:
+      e = np.concatenate(v)
+      print(f"| {k} | {e.size} | {e.mean():.1f} | {np.mean(e > 60):.1%} |")
+  for k, v in hits.items():
+    if v:
+      print(f"relative azimuth to frame 0 within one bin, {k}: {np.mean(np.concatenate(v)):.1%}")
+
+
+def _gt_object_rotations(d):
+  """GT rotations [N, 3, 3] in the frame of the recorded object-frame cameras: the GT relative
+  cameras composed with frame 0's recorded object-frame camera (so frame 0's azimuth is the
+  model's and the others' are GT relative to it)."""
+  E0 = _w2c_from_encoding(d["enc_object"].reshape(-1, 9))[0]
+  gt = np.asarray(d["gt_extrinsics"], np.float64).reshape(-1, 3, 4)
+  return gt[:, :, :3] @ E0[:, :3]
+
+
 def main(argv=None):
   ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
   sub = ap.add_subparsers(dest="cmd", required=True)
@@ -331,12 +400,16 @@ def main(argv=None):
   r.add_argument("--checkpoint", default=None)
   r.add_argument("--out", required=True)
   r.add_argument("--limit", type=int, default=0)
+  b = sub.add_parser("bins")
+  b.add_argument("recordings", nargs="+")
   s = sub.add_parser("score")
   s.add_argument("recordings", nargs="+")
   s.add_argument("--set", action="append", default=None)
   a = ap.parse_args(argv)
   if a.cmd == "record":
     record(a)
+  elif a.cmd == "bins":
+    bins(a)
   else:
     a.set = a.set or [""]
     score(a)
