@@ -23,6 +23,10 @@ tell them: even the model's mostly right cameras leave 25-30% of each view's poi
 by another view, and the oracle offsets are the more consistent assignment on 3 of the 9 objects
 with flips (1 of 9 without the silhouette tolerance); choosing by it raises the mean error
 from 19.6 to 72-80 deg. Not part of the package (benchmarks/RESULTS.md, session 12).
+`bins` (same stores, the `relbins` model of session 12 after 6000 camera-group steps): its
+relative head says the azimuth to frame 0 within one bin for 34.6% of the frames, the
+differences of the absolute bins for 79.1%; read jointly with it the cameras are 19.2 deg off,
+read from the absolute bins alone 12.4 deg.
 """
 
 from __future__ import annotations
