@@ -55,22 +55,25 @@ class ViewBinsTokenHead(nnx.Module):
     self.camera = Linear(dim_in, hidden, bias=False, **kw)
     self.out = Linear(hidden, num_bins, **kw)
 
-  def __call__(self, patches, feats):
+  def read(self, patches, feats):
+    """The per-frame read before the output layer (no ReLU): [N, hidden]."""
     N, P, _ = patches.shape
     if P != self.num_patches:
       raise ValueError(
-        f"ViewBinsTokenHead: {P} patch tokens per frame, built for {self.num_patches} "
-        "(camera_view_bins_readout='tokens' fixes the token grid: frames must be "
-        "img_size × img_size)"
+        f"{type(self).__name__}: {P} patch tokens per frame, built for {self.num_patches} "
+        "(the token readout fixes the token grid: frames must be img_size × img_size)"
       )
     t = self.token_proj(self.norm(patches))  # [N, P, k]
-    h = self.spatial(t.reshape(N, -1)) + self.camera(feats)
-    return self.out(jax.nn.relu(h)).astype(jnp.float32)
+    return self.spatial(t.reshape(N, -1)) + self.camera(feats)
+
+  def __call__(self, patches, feats):
+    return self.out(jax.nn.relu(self.read(patches, feats))).astype(jnp.float32)
 
 
-class ViewPairBinsHead(nnx.Module):
+class ViewPairBinsHead(ViewBinsTokenHead):
   """Shapes: patches [N, h·w, 2C], feats [N, 2C] -> relative-azimuth logits [N, num_az] (fp32)
-  of frame n to frame 0 (row 0 compares frame 0 with itself; the loss leaves it out)."""
+  of frame n to frame 0 (row 0 compares frame 0 with itself; the loss leaves it out). The
+  per-frame read is `ViewBinsTokenHead`'s; `pair` compares it with frame 0's."""
 
   def __init__(
     self,
@@ -84,24 +87,20 @@ class ViewPairBinsHead(nnx.Module):
     dtype="float32",
     param_dtype="float32",
   ):
-    kw = dict(rngs=rngs, dtype=dtype, param_dtype=param_dtype)
-    self.num_patches = num_patches
-    self.norm = LayerNorm(dim_in, 1e-5, param_dtype=param_dtype)
-    self.token_proj = Linear(dim_in, token_channels, **kw)
-    self.spatial = Linear(num_patches * token_channels, hidden, **kw)
-    self.camera = Linear(dim_in, hidden, bias=False, **kw)
-    self.pair = Linear(3 * hidden, hidden, **kw)
-    self.out = Linear(hidden, num_az, **kw)
+    super().__init__(
+      dim_in,
+      num_patches,
+      num_az,
+      rngs=rngs,
+      token_channels=token_channels,
+      hidden=hidden,
+      dtype=dtype,
+      param_dtype=param_dtype,
+    )
+    self.pair = Linear(3 * hidden, hidden, rngs=rngs, dtype=dtype, param_dtype=param_dtype)
 
   def __call__(self, patches, feats):
-    N, P, _ = patches.shape
-    if P != self.num_patches:
-      raise ValueError(
-        f"ViewPairBinsHead: {P} patch tokens per frame, built for {self.num_patches} "
-        "(the relative bins read the token grid: frames must be img_size × img_size)"
-      )
-    t = self.token_proj(self.norm(patches))  # [N, P, k]
-    h = jax.nn.relu(self.spatial(t.reshape(N, -1)) + self.camera(feats))  # [N, hidden]
+    h = jax.nn.relu(self.read(patches, feats))  # [N, hidden]
     h0 = jnp.broadcast_to(h[:1], h.shape)
     z = jax.nn.relu(self.pair(jnp.concatenate([h, h0, h * h0], -1)))
     return self.out(z).astype(jnp.float32)
