@@ -122,27 +122,18 @@ class ArtSplat(nnx.Module):
       param_dtype=cfg.param_dtype,
       remat=cfg.remat,
     )
-    view_bins_head = None
+    view_bins_head = view_rel_head = None
     if cfg.camera_view_bins:
       kw = dict(rngs=rngs, dtype=cfg.head_dtype, param_dtype=cfg.param_dtype)
       nb = sum(cfg.camera_view_bins)
+      grid = (cfg.img_size // cfg.patch_size) ** 2  # patch tokens per frame, for the token reads
       if cfg.camera_view_bins_readout == "tokens":
-        grid = (cfg.img_size // cfg.patch_size) ** 2
         view_bins_head = ViewBinsTokenHead(cfg.token_dim, grid, nb, **kw)
       else:
         view_bins_head = Linear(cfg.token_dim, nb, **kw)
+      if cfg.camera_view_bins_relative:
+        view_rel_head = ViewPairBinsHead(cfg.token_dim, grid, cfg.camera_view_bins[0], **kw)
     self.view_bins_head = view_bins_head
-    view_rel_head = None
-    if cfg.camera_view_bins_relative:
-      grid = (cfg.img_size // cfg.patch_size) ** 2
-      view_rel_head = ViewPairBinsHead(
-        cfg.token_dim,
-        grid,
-        cfg.camera_view_bins[0],
-        rngs=rngs,
-        dtype=cfg.head_dtype,
-        param_dtype=cfg.param_dtype,
-      )
     self.view_rel_head = view_rel_head
     self.depth_head = dpt_head_from_cfg(cfg, 2, cfg.depth_head_features_2, rngs)
     self.point_head = (

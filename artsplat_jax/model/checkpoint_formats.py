@@ -200,15 +200,16 @@ def load_npz(path, cfg: ModelConfig, fresh=()):
     )
 
   def take(p, leaf):
-    if param_path(p) in new:
+    name = param_path(p)
+    if name in new:
       return leaf
     try:
-      arr = stored[param_path(p)]
+      arr = stored[name]
     except _NPZ_ERRORS as e:
       raise damaged(e) from None
     if arr.shape != leaf.shape:
       raise ValueError(
-        f"checkpoint {path}: {param_path(p)} has shape {arr.shape}, the config needs {leaf.shape}"
+        f"checkpoint {path}: {name} has shape {arr.shape}, the config needs {leaf.shape}"
       )
     return jax.numpy.asarray(arr, leaf.dtype)
 

@@ -178,20 +178,16 @@ class ModelConfig:
         "camera_view_bins_readout must be 'camera' or 'tokens', got "
         f"{self.camera_view_bins_readout!r}"
       )
-    if self.camera_view_bins_readout == "tokens" and (
-      not self.camera_view_bins or self.img_size % self.patch_size
+    # the heads that read the frame's token grid
+    for option, on in (
+      ("camera_view_bins_readout 'tokens'", self.camera_view_bins_readout == "tokens"),
+      ("camera_view_bins_relative", self.camera_view_bins_relative),
     ):
-      bad(
-        "camera_view_bins_readout 'tokens' needs camera_view_bins and img_size divisible by "
-        f"patch_size, got bins {self.camera_view_bins!r}, {self.img_size} / {self.patch_size}"
-      )
-    if self.camera_view_bins_relative and (
-      not self.camera_view_bins or self.img_size % self.patch_size
-    ):
-      bad(
-        "camera_view_bins_relative needs camera_view_bins and img_size divisible by "
-        f"patch_size, got bins {self.camera_view_bins!r}, {self.img_size} / {self.patch_size}"
-      )
+      if on and (not self.camera_view_bins or self.img_size % self.patch_size):
+        bad(
+          f"{option} needs camera_view_bins and img_size divisible by patch_size, got bins "
+          f"{self.camera_view_bins!r}, {self.img_size} / {self.patch_size}"
+        )
     if self.patch_embed not in ("conv", "dino", "conv_stem"):
       bad(f"patch_embed must be 'conv', 'dino' or 'conv_stem', got {self.patch_embed!r}")
     if self.patch_embed == "conv_stem" and (

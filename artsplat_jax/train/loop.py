@@ -187,9 +187,9 @@ def warm_start_params(init_from, state, model_cfg, fresh=()):
   path = Path(init_from)
   orbax = checkpoint_formats.is_orbax_format(path)
   if not (path / "checkpoints").is_dir() and (orbax or (path / "params.npz").is_file()):
-    if orbax and fresh:
-      raise ValueError(f"train.init_fresh needs a params.npz export, {path} is orbax-format")
     if orbax:
+      if fresh:
+        raise ValueError(f"train.init_fresh needs a params.npz export, {path} is orbax-format")
       _, loaded = checkpoint_formats.load_params(path, model_cfg)
     else:
       _, loaded = checkpoint_formats.load_npz(path, model_cfg, fresh)

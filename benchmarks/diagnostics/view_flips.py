@@ -36,6 +36,7 @@ import dataclasses
 import itertools
 from pathlib import Path
 
+import jax.numpy as jnp
 import numpy as np
 
 DEFAULT_OFFSETS_DEG = (0.0, 90.0, 180.0, 270.0)
@@ -58,43 +59,40 @@ class ViewSelection:
   violation_model: float
 
 
+# Host-side float64 wrappers of the package's camera geometry (geometry.camera / rotation).
+
+
 def _rz(deg):
-  c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
-  return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+  """Rotation [3, 3] by deg about the object's vertical axis z."""
+  from artsplat_jax.geometry import rodrigues
+
+  return _f64(rodrigues(jnp.array([0.0, 0.0, 1.0]), jnp.radians(jnp.asarray(deg, jnp.float32))))
+
+
+def _f64(x):
+  return np.asarray(x, np.float64)
 
 
 def _w2c_from_encoding(enc):
-  """[N, 9] VGGT pose encodings (t, quaternion xyzw) -> w2c [N, 3, 4] (float64)."""
-  t = enc[:, :3].astype(np.float64)
-  q = enc[:, 3:7].astype(np.float64)
-  q = q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), 1e-12)
-  x, y, z, w = q.T
-  R = np.stack(
-    [
-      np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-      np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-      np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-    ],
-    -2,
-  )
-  return np.concatenate([R, t[:, :, None]], -1)
+  """[N, 9] VGGT pose encodings -> w2c [N, 3, 4] (the intrinsics, unused, need no image size)."""
+  from artsplat_jax.geometry import pose_encoding_to_extri_intri
+
+  return _f64(pose_encoding_to_extri_intri(jnp.asarray(enc, jnp.float32), 1, 1)[0])
 
 
 def _relative_to_first(E):
   """w2c [N, 3, 4] -> E_i E_0⁻¹ [N, 3, 4]."""
-  R0, t0 = E[0, :, :3], E[0, :, 3]
-  R = E[:, :, :3] @ R0.T
-  t = E[:, :, 3] - np.einsum("nij,j->ni", R, t0)
-  return np.concatenate([R, t[:, :, None]], -1)
+  from artsplat_jax.geometry import compose_extrinsics, invert_extrinsics
+
+  E = jnp.asarray(E, jnp.float32)
+  return _f64(compose_extrinsics(E, invert_extrinsics(E[:1])))
 
 
 def _camera_points(depth, K):
   """[H, W] z-depth, [3, 3] K -> camera-frame points [H, W, 3] (VGGT integer pixel grid)."""
-  H, W = depth.shape
-  v, u = np.mgrid[0:H, 0:W].astype(np.float64)
-  x = (u - K[0, 2]) * depth / K[0, 0]
-  y = (v - K[1, 2]) * depth / K[1, 1]
-  return np.stack([x, y, depth], -1)
+  from artsplat_jax.geometry import depth_to_camera_points
+
+  return _f64(depth_to_camera_points(jnp.asarray(depth, jnp.float32), jnp.asarray(K, jnp.float32)))
 
 
 def _violation(X, E_j, K_j, depth_j, mask_j, tau):
@@ -332,8 +330,6 @@ def score(args):
 def _bins_extrinsics(d, logits_az):
   """Relative cameras [N, 3, 4] of azimuth logits [N, A] read with the recorded elevation logits
   and head translations (as the model composes them)."""
-  import jax.numpy as jnp
-
   from artsplat_jax.geometry import rotmat_to_quat, wxyz_to_xyzw
   from artsplat_jax.geometry.view_bins import bins_to_rotation
 
@@ -348,8 +344,6 @@ def bins(args):
   """Rotation error of the model's cameras, of its viewpoint bins read alone, and of them read
   jointly with the relative bins (when recorded); and how often each says the azimuth of frame
   n relative to frame 0 within one bin (10 deg for 36 bins)."""
-  import jax.numpy as jnp
-
   from artsplat_jax.geometry import view_bins as vb
 
   files = sorted(f for d in args.recordings for f in Path(d).glob("*.npz"))
