@@ -47,6 +47,9 @@ No argument (or "baseline") is tiny stage 1 itself with the probe's logging. Mod
               frame 0's and the bins are read jointly with it
               (`model.camera_view_bins_relative`, `losses.pose_bins_rel_loss`, weight 1); the
               head may be missing from `train.init_from` (`train.init_fresh`)
+  relaux      (after relbins) the relative head trains but the cameras are read from the
+              absolute bins alone (`model.camera_view_bins_relative_read=False`), so a young
+              head cannot spoil them; its reading is judged offline (view_flips.py bins)
   camhead     train only the camera group (camera head, viewpoint and relative bins): a new
               camera head learns on a trained model's tokens, every other output unchanged
   jointhead   train only the joint head and the CSA (their losses alone: joint, consistency,
@@ -147,6 +150,12 @@ def _relbins(c):
   c.train.init_fresh = ("view_rel_head",)
 
 
+def _relaux(c):
+  if not c.model.overrides.get("camera_view_bins_relative"):
+    raise ValueError("tiny_probe: relaux needs relbins")
+  c.model.overrides["camera_view_bins_relative_read"] = False
+
+
 def _objpoints(c):
   c.loss.points.frame = "object"
 
@@ -193,6 +202,7 @@ MODIFICATIONS = dict(
   widestem=_widestem,
   viewjoints=_viewjoints,
   relbins=_relbins,
+  relaux=_relaux,
   camhead=_camhead,
   jointhead=_jointhead,
 )
@@ -212,6 +222,7 @@ _ORDER = (
   "tokbins",
   "viewjoints",
   "relbins",
+  "relaux",
   "camhead",
   "jointhead",
   "objpoints",

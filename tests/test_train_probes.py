@@ -58,6 +58,11 @@ def test_modifications_change_only_their_part():
   assert loop.model_config(rb).camera_view_bins_relative and rb.loss.weights.pose_bins_rel == 1.0
   assert rb.train.init_fresh == ("view_rel_head",) and base.train.init_fresh == ()
   assert not loop.model_config(base).camera_view_bins_relative
+  ra = loop.model_config(tiny_probe.get_config("half+stem+objframe+bins+tokbins+relbins+relaux"))
+  assert ra.camera_view_bins_relative and not ra.camera_view_bins_relative_read
+  assert loop.model_config(rb).camera_view_bins_relative_read
+  with pytest.raises(ValueError, match="relaux needs relbins"):
+    tiny_probe.get_config("relaux")
   assert loop.model_config(tiny_probe.get_config("camhead")).trainable_groups == ("camera",)
   jh = tiny_probe.get_config("jointhead")
   assert loop.model_config(jh).trainable_groups == ("joint", "csa")

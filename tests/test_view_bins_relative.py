@@ -3,6 +3,8 @@
 joint reading that settles a frame's front/back ambiguity by its relation to frame 0, the loss
 and the model wiring."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -121,6 +123,17 @@ def test_model_reads_its_cameras_from_the_joint_bins():
   R_obj = vb.bins_to_rotation(joint, p.view_logits_el.reshape(4, 4)).reshape(2, 2, 3, 3)
   R_last = quat_to_rotmat(xyzw_to_wxyz(p.pose_enc_object_list[-1, ..., 3:7]))
   np.testing.assert_allclose(np.asarray(R_last), np.asarray(R_obj), atol=1e-5)
+  # camera_view_bins_relative_read=False: the same head and logits, cameras from the bins alone
+  alone_cfg = dataclasses.replace(cfg, camera_view_bins_relative_read=False)
+  graphdef_alone, params_alone = init(alone_cfg, seed=0)
+  q = apply(graphdef_alone, params, imgs)
+  np.testing.assert_array_equal(np.asarray(q.view_logits_rel), np.asarray(p.view_logits_rel))
+  R_alone = vb.bins_to_rotation(
+    q.view_logits_az.reshape(4, 12), q.view_logits_el.reshape(4, 4)
+  ).reshape(2, 2, 3, 3)
+  R_q = quat_to_rotmat(xyzw_to_wxyz(q.pose_enc_object_list[-1, ..., 3:7]))
+  np.testing.assert_allclose(np.asarray(R_q), np.asarray(R_alone), atol=1e-5)
+  assert not np.allclose(np.asarray(R_q), np.asarray(R_last), atol=1e-3)  # the reading differs
   # off by default: no head, no logits
   plain = ModelConfig.tiny(camera_object_frame=True, camera_view_bins=(12, 4))
   assert "view_rel_head" not in init(plain, seed=0)[1]

@@ -177,7 +177,8 @@ class ArtSplat(nnx.Module):
       read_az = view_az
       if self.view_rel_head is not None:
         view_rel = self.view_rel_head(tokens[-1][:, ps:], feats)  # [N, A], fp32
-        read_az = combine_relative_bins(view_az, view_rel)
+        if cfg.camera_view_bins_relative_read:
+          read_az = combine_relative_bins(view_az, view_rel)
       # The last iteration's object-frame rotation is the predicted viewpoint's (no gradient:
       # the bins learn from their cross-entropy, `losses.pose_bins_loss`); its translation
       # stays the head's (a camera looking at the origin has t = (0, 0, distance) whatever

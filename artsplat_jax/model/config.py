@@ -91,6 +91,10 @@ class ModelConfig:
   # front of a near-symmetric object from its back takes the mode its relation to frame 0
   # agrees with. Reads the token grid (img_size / patch_size). Tiny-config option (issue 13).
   camera_view_bins_relative: bool = False
+  # With camera_view_bins_relative: read the cameras jointly with the relative head (True) or from
+  # the absolute bins alone (False: the head still trains on its loss, and its reading is judged
+  # offline, benchmarks/diagnostics/view_flips.py bins, before it is trusted with the cameras).
+  camera_view_bins_relative_read: bool = True
   # --- DPT heads (depth, point, Gaussian, joint share the layout)
   dpt_features: int = 256
   dpt_out_channels: Tuple[int, int, int, int] = (256, 512, 1024, 1024)
