@@ -195,11 +195,17 @@ def _oracle_fn(args):
 
 
 def _model_fn(checkpoint, post):
+  """The model's reconstruction function, rendered with the dilation of its own pixel grid
+  (`predict.render_eps2d`: EPS2D times the square of the factor its frames are box-filtered by)."""
   from artsplat_jax.infer import predict
-  from artsplat_jax.splat import EPS2D
 
   model = predict.load_model(checkpoint)
-  return lambda ex: (predict.reconstruct_images(model, ex["images"], post)[0], EPS2D)
+
+  def fn(ex):
+    recon = predict.reconstruct_images(model, ex["images"], post)[0]
+    return recon, predict.render_eps2d(model.cfg, np.shape(ex["images"]))
+
+  return fn
 
 
 def cmd_evaluate(args) -> int:

@@ -37,20 +37,29 @@ def _rot_err_deg(Ra, Rb):
 def diagnose_object(model, ex):
   import jax
 
+  from artsplat_jax.data import resample
   from artsplat_jax.data.example import world_points
   from artsplat_jax.eval.metrics import psnr
   from artsplat_jax.geometry import camera_centers
   from artsplat_jax.infer import predict as P
   from artsplat_jax.infer.rendering import render_gaussians
 
-  preds = P.predict(model, ex["images"])
-  S, V, H, W = ex["depth"].shape
+  # a model below the store's resolution sees box-filtered inputs (predict.fit_to_model): its
+  # per-pixel outputs are compared with the inputs' GT at that resolution
+  images, _, k = P.fit_to_model(ex["images"], model.cfg)
+  preds = P.predict(model, images)
+  H, W = ex["target_images"].shape[2:4]  # targets render at the example's frame size
+  gd, K = np.asarray(ex["depth"], np.float32), np.asarray(ex["intrinsics"], np.float32)
+  if k > 1:
+    _, gd, _, K = resample.downsample_frames(ex["images"], gd, np.zeros(gd.shape, int), K, k)
+  fg = np.asarray(ex["mask"], bool) if k == 1 else gd > 0
   pE, gE = np.asarray(preds.extrinsics), np.asarray(ex["extrinsics"])
+  S, V = gE.shape[:2]
   rot = [_rot_err_deg(pE[s, v, :, :3], gE[s, v, :, :3]) for s in range(S) for v in range(V)][1:]
   # the same error for the trivial guess "every camera is camera 0" (identity rotation)
   rot0 = [_rot_err_deg(np.eye(3), gE[s, v, :, :3]) for s in range(S) for v in range(V)][1:]
   cen = np.linalg.norm(np.asarray(camera_centers(pE) - camera_centers(gE)), axis=-1).reshape(-1)[1:]
-  pd, gd, fg = np.asarray(preds.depth), ex["depth"], ex["mask"]
+  pd = np.asarray(preds.depth)
   ratio = np.median(gd[fg] / np.maximum(pd[fg], 1e-6))
   absrel = float(np.mean(np.abs(pd[fg] - gd[fg]) / gd[fg]))
   absrel_s = float(np.mean(np.abs(ratio * pd[fg] - gd[fg]) / gd[fg]))
@@ -58,7 +67,7 @@ def diagnose_object(model, ex):
   g = preds.gaussians
   # predicted depth (> 0 everywhere: exp activation) placed by the GT cameras
   means = dict(
-    model=np.asarray(g.means), gt_cam=world_points(pd, gE, ex["intrinsics"]), gt_geo=ex["points"]
+    model=np.asarray(g.means), gt_cam=world_points(pd, gE, K), gt_geo=world_points(gd, gE, K)
   )
   out = dict(
     name=ex["object_name"],
@@ -70,14 +79,17 @@ def diagnose_object(model, ex):
     depth_scale=float(ratio),
   )
   tgt = ex["target_images"].reshape((-1, H, W, 3))
+  eps = P.render_eps2d(model.cfg, np.shape(ex["images"]))  # the protocol's dilation
   out["psnr_white"] = float(np.mean(psnr(np.ones_like(tgt), tgt)))
   for key, m in means.items():
     vals = []
     for s in range(S):
       gs = jax.tree.map(np.asarray, g.take(s).replace(means=m[s])).flatten()
       if key == "gt_geo":  # GT points exist on the foreground only
-        gs = gs.take(ex["mask"][s].reshape(-1))
-      r = render_gaussians(gs, ex["target_extrinsics"][s], ex["target_intrinsics"][s], H, W)
+        gs = gs.take(fg[s].reshape(-1))
+      r = render_gaussians(
+        gs, ex["target_extrinsics"][s], ex["target_intrinsics"][s], H, W, eps2d=eps
+      )
       vals += psnr(r["color"], ex["target_images"][s]).tolist()
     out[f"psnr_{key}"] = float(np.mean(vals))
   return out

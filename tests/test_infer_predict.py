@@ -120,3 +120,38 @@ def test_images_at_a_multiple_of_the_model_resolution_are_box_filtered_to_it(tin
     assert k == 1 and same is x and none is None
   with pytest.raises(ValueError, match="masks must be"):
     P.reconstruct_images(m, big, masks=masks[..., :56])
+
+
+def test_render_eps2d_keeps_a_downsampled_models_coverage_at_the_finer_grid(tiny):
+  # A 56² model's Gaussians are point-like (it trained through 56² renders with EPS2D there);
+  # rendered at 112² the dilation must be the model grid's (EPS2D * 2²) for the splats to cover
+  # what they covered in training.
+  from artsplat_jax.infer.rendering import render_gaussians
+  from artsplat_jax.splat import EPS2D
+
+  _, _, path = tiny
+  cfg = P.load_model(path).cfg
+  assert P.render_eps2d(cfg, (2, 4, 56, 56, 3)) == pytest.approx(EPS2D)
+  assert P.render_eps2d(cfg, (2, 4, 112, 112, 3)) == pytest.approx(4 * EPS2D)
+  assert P.render_eps2d(cfg, (2, 4, 84, 84, 3)) == pytest.approx(EPS2D)  # not fitted: as is
+  # one point-like Gaussian per 56² pixel centre, 2 units in front of an identity camera
+  K56 = np.array([[60.0, 0, 28], [0, 60.0, 28], [0, 0, 1]], np.float32)
+  j, i = np.meshgrid(np.arange(56) + 0.5, np.arange(56) + 0.5)
+  rays = np.stack([(j - 28) / 60, (i - 28) / 60, np.ones_like(j)], -1).reshape(-1, 3)
+  n = rays.shape[0]
+  g = dict(
+    means=(2.0 * rays).astype(np.float32),
+    quats=np.tile(np.float32([1, 0, 0, 0]), (n, 1)),
+    scales=np.full((n, 3), 1e-5, np.float32),
+    opacities=np.full(n, 0.99, np.float32),
+    sh=np.full((n, 1, 3), -1.0, np.float32),
+  )
+  E = np.eye(4, dtype=np.float32)[None, :3]
+  K112 = np.diag(np.float32([2, 2, 1])) @ K56
+  a56 = render_gaussians(g, E, K56[None], 56, 56)["alpha"].mean()
+  a112_fine = render_gaussians(g, E, K112[None], 112, 112)["alpha"].mean()
+  a112 = render_gaussians(
+    g, E, K112[None], 112, 112, eps2d=P.render_eps2d(cfg, (1, 1, 112, 112, 3))
+  )["alpha"].mean()
+  # (112² pixel centres fall between the 56² splats' centres, so a little less than at 56²)
+  assert a56 > 0.95 and a112 > 0.9 and a112_fine < 0.6, (a56, a112, a112_fine)

@@ -30,6 +30,7 @@ __all__ = [
   "model_resolution",
   "check_images",
   "fit_to_model",
+  "render_eps2d",
   "predict",
   "reconstruct",
   "reconstruct_images",
@@ -139,6 +140,31 @@ def check_images(images, cfg=None, warn_small: bool = True) -> np.ndarray:
   return arr
 
 
+def _fit_factor(h: int, w: int, cfg) -> int:
+  """The box-filter factor `fit_to_model` applies to h x w frames (1: none)."""
+  res = model_resolution(cfg)
+  k = w // res if w > res and w % res == 0 else 1
+  return 1 if h % k else k
+
+
+def render_eps2d(cfg, frame_shape) -> float:
+  """The rasterizer's 2D dilation (px² of the render grid) for rendering a model's
+  reconstruction at the pixel size of frames of shape [..., H, W, 3] (the inputs' own size,
+  e.g. the evaluation's target views).
+
+  The dilation belongs to the model's pixel grid: a model fed k-times box-filtered frames
+  (`fit_to_model`) learnt its Gaussians through renders at its own resolution with `EPS2D` px²
+  there, and learnt to leave them point-like (std ~ 0.003 of a pixel footprint for the bundled
+  tiny model) since that low-pass fills the pixel. The same continuous image at k-times finer
+  pixels needs EPS2D·k²; with EPS2D alone each Gaussian covers a quarter of its footprint at
+  k = 2 and the background shows through. k = 1 (frames at the model's resolution) -> EPS2D.
+  """
+  from artsplat_jax.splat import EPS2D
+
+  h, w = int(frame_shape[-3]), int(frame_shape[-2])
+  return float(EPS2D) * _fit_factor(h, w, cfg) ** 2
+
+
 def fit_to_model(images, cfg, masks=None):
   """Bring images [S, V, H, W, 3] that are an integer multiple k > 1 of the model's resolution
   (`model_resolution`) down to it by the k x k box filter that training's `data.downsample`
@@ -151,10 +177,8 @@ def fit_to_model(images, cfg, masks=None):
   imgs = np.asarray(images, np.float32)
   if imgs.ndim != 5:
     return images, masks, 1  # predict's checks name the problem
-  res = model_resolution(cfg)
-  h, w = imgs.shape[-3:-1]
-  k = w // res if w > res and w % res == 0 else 1
-  if k == 1 or h % k:
+  k = _fit_factor(imgs.shape[-3], imgs.shape[-2], cfg)
+  if k == 1:
     return images, masks, 1
   from artsplat_jax.data.resample import blocks
 
