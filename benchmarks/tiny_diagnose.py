@@ -15,8 +15,15 @@ bundled model (or `--checkpoint`):
       gt_cam  unproject(predicted depth, GT cameras)         — the pose error removed;
       gt_geo  GT points (GT depth, GT cameras)               — only the model's colours,
               scales, rotations and opacities left;
-    plus `white`, the PSNR of an empty (all-white) render, the floor any render must beat.
-Comparing the columns says whether cameras, depth or appearance limit the renders.
+    plus `white`, the PSNR of an empty (all-white) render, the floor any render must beat,
+    `gt_geo_opaque` (gt_geo with every opacity 0.99: how much the model's half-transparent
+    splats cost where the geometry is right), and `discs`, the oracle's pixel-footprint discs
+    (`infer.oracle.pixel_footprint_discs`: GT geometry, the input colours, opacity 1) built at
+    the model's input resolution: what any per-pixel model fed these frames could reach.
+Comparing the columns says whether cameras, depth or appearance limit the renders. A model
+below the store's resolution sees its frames box-filtered (`predict.fit_to_model`), its per-pixel
+columns use the GT at that resolution, and renders take the protocol's dilation
+(`predict.render_eps2d`).
 """
 
 import argparse
@@ -42,6 +49,8 @@ def diagnose_object(model, ex):
   from artsplat_jax.eval.metrics import psnr
   from artsplat_jax.geometry import camera_centers
   from artsplat_jax.infer import predict as P
+  from artsplat_jax.infer.oracle import ORACLE_EPS2D, pixel_footprint_discs
+  from artsplat_jax.infer.reconstruction import SH_C0
   from artsplat_jax.infer.rendering import render_gaussians
 
   # a model below the store's resolution sees box-filtered inputs (predict.fit_to_model): its
@@ -92,6 +101,28 @@ def diagnose_object(model, ex):
       )
       vals += psnr(r["color"], ex["target_images"][s]).tolist()
     out[f"psnr_{key}"] = float(np.mean(vals))
+  vals_opaque, vals_discs = [], []
+  for s in range(S):
+    keep = fg[s].reshape(-1)
+    gs = jax.tree.map(np.asarray, g.take(s).replace(means=means["gt_geo"][s])).flatten()
+    gs = gs.take(keep)
+    gs = gs.replace(opacities=np.full_like(gs.opacities, 0.99))
+    quats, scales = pixel_footprint_discs(means["gt_geo"][s], fg[s], gd[s], K[s])
+    rgb = np.asarray(images[s], np.float32).reshape(-1, 3)[keep]
+    discs = dict(
+      means=means["gt_geo"][s].reshape(-1, 3)[keep],
+      quats=quats.reshape(-1, 4)[keep].astype(np.float32),
+      scales=scales.reshape(-1, 3)[keep].astype(np.float32),
+      opacities=np.ones(int(keep.sum()), np.float32),
+      sh=((rgb - 0.5) / SH_C0)[:, None, :].astype(np.float32),
+    )
+    for vals, gg, e in ((vals_opaque, gs, eps), (vals_discs, discs, ORACLE_EPS2D)):
+      r = render_gaussians(
+        gg, ex["target_extrinsics"][s], ex["target_intrinsics"][s], H, W, eps2d=e
+      )
+      vals += psnr(r["color"], ex["target_images"][s]).tolist()
+  out["psnr_gt_geo_opaque"] = float(np.mean(vals_opaque))
+  out["psnr_discs"] = float(np.mean(vals_discs))
   return out
 
 
