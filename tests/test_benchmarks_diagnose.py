@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.data import build_store
 
 from artsplat_jax.data.pipeline import load_eval_example
 from artsplat_jax.infer import predict as P
-from tests.helpers.data import build_store
 
 ROOT = Path(__file__).resolve().parents[1]
 
