@@ -15,11 +15,12 @@ bundled model (or `--checkpoint`):
       gt_cam  unproject(predicted depth, GT cameras)         — the pose error removed;
       gt_geo  GT points (GT depth, GT cameras)               — only the model's colours,
               scales, rotations and opacities left;
-    plus `white`, the PSNR of an empty (all-white) render, the floor any render must beat,
-    `gt_geo_opaque` (gt_geo with every opacity 0.99: how much the model's half-transparent
-    splats cost where the geometry is right), and `discs`, the oracle's pixel-footprint discs
-    (`infer.oracle.pixel_footprint_discs`: GT geometry, the input colours, opacity 1) built at
-    the model's input resolution: what any per-pixel model fed these frames could reach.
+    plus `white`, the PSNR of an empty (all-white) render, the floor any render must beat;
+    `model_opaque` / `gt_geo_opaque` (model / gt_geo on the foreground with every opacity 0.99:
+    what the model's half-transparent splats cost or save on either geometry); `discs`, the
+    oracle's pixel-footprint discs (`infer.oracle.pixel_footprint_discs`: GT geometry, the input
+    colours, opacity 1) built at the model's input resolution, what any per-pixel model fed
+    those frames could reach, and `discs_full`, the same from the store's own frames.
 Comparing the columns says whether cameras, depth or appearance limit the renders. A model
 below the store's resolution sees its frames box-filtered (`predict.fit_to_model`), its per-pixel
 columns use the GT at that resolution, and renders take the protocol's dilation
@@ -101,28 +102,41 @@ def diagnose_object(model, ex):
       )
       vals += psnr(r["color"], ex["target_images"][s]).tolist()
     out[f"psnr_{key}"] = float(np.mean(vals))
-  vals_opaque, vals_discs = [], []
-  for s in range(S):
-    keep = fg[s].reshape(-1)
-    gs = jax.tree.map(np.asarray, g.take(s).replace(means=means["gt_geo"][s])).flatten()
-    gs = gs.take(keep)
-    gs = gs.replace(opacities=np.full_like(gs.opacities, 0.99))
-    quats, scales = pixel_footprint_discs(means["gt_geo"][s], fg[s], gd[s], K[s])
-    rgb = np.asarray(images[s], np.float32).reshape(-1, 3)[keep]
-    discs = dict(
-      means=means["gt_geo"][s].reshape(-1, 3)[keep],
+
+  def discs_at(s, pts, mask, depth, Ks, rgb):
+    """The oracle's footprint discs of state s from GT points/mask/depth/K and colours."""
+    keep = mask[s].reshape(-1)
+    quats, scales = pixel_footprint_discs(pts[s], mask[s], depth[s], Ks[s])
+    return dict(
+      means=pts[s].reshape(-1, 3)[keep],
       quats=quats.reshape(-1, 4)[keep].astype(np.float32),
       scales=scales.reshape(-1, 3)[keep].astype(np.float32),
       opacities=np.ones(int(keep.sum()), np.float32),
-      sh=((rgb - 0.5) / SH_C0)[:, None, :].astype(np.float32),
+      sh=((np.asarray(rgb[s], np.float32).reshape(-1, 3)[keep] - 0.5) / SH_C0)[:, None, :],
     )
-    for vals, gg, e in ((vals_opaque, gs, eps), (vals_discs, discs, ORACLE_EPS2D)):
+
+  full_depth = np.asarray(ex["depth"], np.float32)
+  full_K = np.asarray(ex["intrinsics"], np.float32)
+  full = (world_points(full_depth, gE, full_K), full_depth > 0, full_depth, full_K, ex["images"])
+  extra = {k: [] for k in ("model_opaque", "gt_geo_opaque", "discs", "discs_full")}
+  for s in range(S):
+    opaque = {}
+    for key in ("model", "gt_geo"):
+      gs = jax.tree.map(np.asarray, g.take(s).replace(means=means[key][s])).flatten()
+      gs = gs.take(fg[s].reshape(-1))
+      opaque[key] = gs.replace(opacities=np.full_like(gs.opacities, 0.99))
+    renders = (
+      ("model_opaque", opaque["model"], eps),
+      ("gt_geo_opaque", opaque["gt_geo"], eps),
+      ("discs", discs_at(s, means["gt_geo"], fg, gd, K, images), ORACLE_EPS2D),
+      ("discs_full", discs_at(s, *full), ORACLE_EPS2D),
+    )
+    for key, gg, e in renders:
       r = render_gaussians(
         gg, ex["target_extrinsics"][s], ex["target_intrinsics"][s], H, W, eps2d=e
       )
-      vals += psnr(r["color"], ex["target_images"][s]).tolist()
-  out["psnr_gt_geo_opaque"] = float(np.mean(vals_opaque))
-  out["psnr_discs"] = float(np.mean(vals_discs))
+      extra[key] += psnr(r["color"], ex["target_images"][s]).tolist()
+  out.update({f"psnr_{k}": float(np.mean(v)) for k, v in extra.items()})
   return out
 
 
