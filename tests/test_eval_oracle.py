@@ -6,8 +6,8 @@ objects (Ang <= 1 deg, Pos <= 0.01, right part count on >= 95%, target-view PSNR
 
 import numpy as np
 import pytest
+from helpers.data import build_store
 
-from artsplat_jax.data import build
 from artsplat_jax.data.pipeline import load_eval_example
 from artsplat_jax.eval.protocol import EvalConfig, evaluate_reconstruction, evaluate_split
 from artsplat_jax.infer.oracle import (
@@ -17,28 +17,6 @@ from artsplat_jax.infer.oracle import (
   pixel_footprint_discs,
 )
 from artsplat_jax.infer.reconstruction import postprocess
-
-
-def _build(root, n, size, categories=None, seed=11, supersample=1):
-  argv = [
-    "--out",
-    str(root),
-    "--test",
-    str(n),
-    "--size",
-    str(size),
-    "--workers",
-    "1",
-    "--seed",
-    str(seed),
-    "--no-progress",
-    "--supersample",
-    str(supersample),
-  ]
-  if categories:
-    argv += ["--categories", categories]
-  assert build.main(argv) == 0
-  return root
 
 
 def _oracle(ex):
@@ -113,7 +91,14 @@ def test_oracle_discs_tile_a_plane_without_holes_or_spill():
 def drawers(tmp_path_factory):
   """One chest of drawers (several parts) in the eval layout at 56²."""
   return load_eval_example(
-    _build(tmp_path_factory.mktemp("drawers") / "ds", 1, 56, categories="chest_of_drawers"), 0
+    build_store(
+      tmp_path_factory.mktemp("drawers") / "ds",
+      test=1,
+      size=56,
+      seed=11,
+      categories="chest_of_drawers",
+    ),
+    0,
   )
 
 
@@ -185,7 +170,9 @@ def test_oracle_recovers_the_joints_of_a_multi_part_object(drawers):
 @pytest.fixture(scope="module")
 def oracle_results(tmp_path_factory):
   # antialiased GT (3 x 3 rays per pixel): the one-ray-per-pixel GT is itself ~29 dB from it
-  root = _build(tmp_path_factory.mktemp("oracle") / "ds", 20, 112, supersample=3)
+  root = build_store(
+    tmp_path_factory.mktemp("oracle") / "ds", test=20, size=112, seed=11, supersample=3
+  )
   examples = [load_eval_example(root, i) for i in range(20)]
   return evaluate_split(examples, _oracle, EvalConfig(geometry=False), progress=False)
 
