@@ -6,9 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers.data import build_store
+from helpers.data import one_eval_example
 
-from artsplat_jax.data.pipeline import load_eval_example
 from artsplat_jax.infer import predict as P
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -25,10 +24,9 @@ def _diagnose():
 
 @pytest.fixture(scope="module")
 def cabinet(tmp_path_factory):
-  root = build_store(
-    tmp_path_factory.mktemp("diag") / "ds", test=1, size=112, seed=5, categories="cabinet"
+  return one_eval_example(
+    tmp_path_factory.mktemp("diag") / "ds", size=112, seed=5, categories="cabinet"
   )
-  return load_eval_example(root, 0)
 
 
 def test_diagnose_runs_a_downsampled_model_and_orders_its_columns(cabinet):

@@ -4,9 +4,8 @@ depth (as a model does) hold only the object."""
 
 import numpy as np
 import pytest
-from helpers.data import build_store
+from helpers.data import one_eval_example
 
-from artsplat_jax.data.pipeline import load_eval_example
 from artsplat_jax.infer import background, export
 from artsplat_jax.infer.oracle import oracle_predictions
 from artsplat_jax.infer.reconstruction import PostConfig, postprocess
@@ -14,10 +13,9 @@ from artsplat_jax.infer.reconstruction import PostConfig, postprocess
 
 @pytest.fixture(scope="module")
 def example(tmp_path_factory):
-  root = build_store(
-    tmp_path_factory.mktemp("bg") / "ds", test=1, size=56, seed=5, categories="cabinet"
+  return one_eval_example(
+    tmp_path_factory.mktemp("bg") / "ds", size=56, seed=5, categories="cabinet"
   )
-  return load_eval_example(root, 0)
 
 
 def test_masks_match_the_renderers_masks(example):

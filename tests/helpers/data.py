@@ -13,3 +13,11 @@ def build_store(root, workers: int = 1, **options):
     argv += [f"--{key.replace('_', '-')}", str(value)]
   assert build.main(argv) == 0, f"build_store: objects failed to build ({argv})"
   return root
+
+
+def one_eval_example(root, **options):
+  """`build_store(root, test=1, **options)`'s one held-out object as an eval example
+  (`data.pipeline.load_eval_example`)."""
+  from artsplat_jax.data.pipeline import load_eval_example
+
+  return load_eval_example(build_store(root, test=1, **options), 0)
