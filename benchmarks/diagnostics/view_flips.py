@@ -26,7 +26,11 @@ from 19.6 to 72-80 deg. Not part of the package (benchmarks/RESULTS.md, session 
 `bins` (same stores, the `relbins` model of session 12 after 6000 camera-group steps): its
 relative head says the azimuth to frame 0 within one bin for 34.6% of the frames, the
 differences of the absolute bins for 79.1%; read jointly with it the cameras are 19.2 deg off,
-read from the absolute bins alone 12.4 deg.
+read from the absolute bins alone 12.4 deg. Session 13 (the render stage with the relative head
+as an auxiliary, `relbins+relaux`, trunk trained): the head's relative cross-entropy falls from
+chance (3.58) to ~2.9 in 2000 steps, yet on val_aa + val_bb + val_cc it says the relative
+azimuth within one bin for only 29% of the frames at step 6000 (absolute-bin differences 80%),
+and the joint reading stays worse than the bins alone (25.3 against 14.6 deg).
 """
 
 from __future__ import annotations
