@@ -55,7 +55,8 @@ class Predictions:
   object-centred frame (`camera_object_frame`; pose_enc_list is then composed from it);
   view_logits_az [S,V,A] / view_logits_el [S,V,E], the viewpoint-bin logits of
   `camera_view_bins` (the last object-frame rotation is theirs); view_logits_rel [S,V,A], the
-  azimuth relative to frame 0 of `camera_view_bins_relative` (the bins are then read with it);
+  azimuth relative to frame 0 of `camera_view_bins_relative` (the bins are then read with it,
+  unless `camera_view_bins_relative_read` is False);
   aggregator layer outputs `tokens` [L,S,V,P,2C] with `return_tokens=True`.
   """
 
