@@ -18,7 +18,7 @@ bundled model (or `--checkpoint`):
     plus `white`, the PSNR of an empty (all-white) render, the floor any render must beat;
     `model_opaque` / `gt_geo_opaque` (model / gt_geo on the foreground with every opacity 0.99:
     what the model's half-transparent splats cost or save on either geometry); `discs`, the
-    oracle's pixel-footprint discs (`infer.oracle.pixel_footprint_discs`: GT geometry, the input
+    oracle's pixel-footprint discs (`infer.oracle.oracle_predictions`: GT geometry, the input
     colours, opacity 1) built at the model's input resolution, what any per-pixel model fed
     those frames could reach, and `discs_full`, the same from the store's own frames.
 Comparing the columns says whether cameras, depth or appearance limit the renders. A model
@@ -50,8 +50,7 @@ def diagnose_object(model, ex):
   from artsplat_jax.eval.metrics import psnr
   from artsplat_jax.geometry import camera_centers
   from artsplat_jax.infer import predict as P
-  from artsplat_jax.infer.oracle import ORACLE_EPS2D, pixel_footprint_discs
-  from artsplat_jax.infer.reconstruction import SH_C0
+  from artsplat_jax.infer.oracle import ORACLE_EPS2D, oracle_predictions
   from artsplat_jax.infer.rendering import render_gaussians
 
   # a model below the store's resolution sees box-filtered inputs (predict.fit_to_model): its
@@ -91,52 +90,43 @@ def diagnose_object(model, ex):
   tgt = ex["target_images"].reshape((-1, H, W, 3))
   eps = P.render_eps2d(model.cfg, np.shape(ex["images"]))  # the protocol's dilation
   out["psnr_white"] = float(np.mean(psnr(np.ones_like(tgt), tgt)))
-  for key, m in means.items():
-    vals = []
-    for s in range(S):
-      gs = jax.tree.map(np.asarray, g.take(s).replace(means=m[s])).flatten()
-      if key == "gt_geo":  # GT points exist on the foreground only
-        gs = gs.take(fg[s].reshape(-1))
-      r = render_gaussians(
-        gs, ex["target_extrinsics"][s], ex["target_intrinsics"][s], H, W, eps2d=eps
-      )
-      vals += psnr(r["color"], ex["target_images"][s]).tolist()
-    out[f"psnr_{key}"] = float(np.mean(vals))
 
-  def discs_at(s, pts, mask, depth, Ks, rgb):
-    """The oracle's footprint discs of state s from GT points/mask/depth/K and colours."""
-    keep = mask[s].reshape(-1)
-    quats, scales = pixel_footprint_discs(pts[s], mask[s], depth[s], Ks[s])
-    return dict(
-      means=pts[s].reshape(-1, 3)[keep],
-      quats=quats.reshape(-1, 4)[keep].astype(np.float32),
-      scales=scales.reshape(-1, 3)[keep].astype(np.float32),
-      opacities=np.ones(int(keep.sum()), np.float32),
-      sh=((np.asarray(rgb[s], np.float32).reshape(-1, 3)[keep] - 0.5) / SH_C0)[:, None, :],
-    )
+  def oracle_discs(points, mask, depth, Ks, rgb):
+    """The oracle's footprint discs (`infer.oracle.oracle_predictions`) of frames [S, V, ...]
+    at their own resolution (its joint map is not used here)."""
+    frames = dict(images=rgb, points=points, mask=mask, depth=depth, extrinsics=gE)
+    frames.update(intrinsics=Ks, joint_map=np.zeros(mask.shape + (11,), np.float32))
+    return oracle_predictions(frames)["gaussians"]
 
   full_depth = np.asarray(ex["depth"], np.float32)
   full_K = np.asarray(ex["intrinsics"], np.float32)
-  full = (world_points(full_depth, gE, full_K), full_depth > 0, full_depth, full_K, ex["images"])
-  extra = {k: [] for k in ("model_opaque", "gt_geo_opaque", "discs", "discs_full")}
+  full_fg = full_depth > 0
+  discs = oracle_discs(means["gt_geo"], fg, gd, K, images)
+  discs_full = oracle_discs(
+    world_points(full_depth, gE, full_K), full_fg, full_depth, full_K, ex["images"]
+  )
+  vals = {k: [] for k in (*means, "model_opaque", "gt_geo_opaque", "discs", "discs_full")}
   for s in range(S):
-    opaque = {}
-    for key in ("model", "gt_geo"):
-      gs = jax.tree.map(np.asarray, g.take(s).replace(means=means[key][s])).flatten()
-      gs = gs.take(fg[s].reshape(-1))
-      opaque[key] = gs.replace(opacities=np.full_like(gs.opacities, 0.99))
-    renders = (
-      ("model_opaque", opaque["model"], eps),
-      ("gt_geo_opaque", opaque["gt_geo"], eps),
-      ("discs", discs_at(s, means["gt_geo"], fg, gd, K, images), ORACLE_EPS2D),
-      ("discs_full", discs_at(s, *full), ORACLE_EPS2D),
-    )
-    for key, gg, e in renders:
+    keep = fg[s].reshape(-1)
+    renders = []
+    for key, m in means.items():
+      gs = jax.tree.map(np.asarray, g.take(s).replace(means=m[s])).flatten()
+      if key == "gt_geo":  # GT points exist on the foreground only
+        gs = gs.take(keep)
+      renders.append((key, gs, eps))
+      if key in ("model", "gt_geo"):  # the same splats on the foreground, opaque
+        fg_gs = gs if key == "gt_geo" else gs.take(keep)
+        opaque = fg_gs.replace(opacities=np.full_like(fg_gs.opacities, 0.99))
+        renders.append((f"{key}_opaque", opaque, eps))
+    renders.append(("discs", discs.take(s).flatten().take(keep), ORACLE_EPS2D))
+    full_keep = full_fg[s].reshape(-1)
+    renders.append(("discs_full", discs_full.take(s).flatten().take(full_keep), ORACLE_EPS2D))
+    for key, gs, e in renders:
       r = render_gaussians(
-        gg, ex["target_extrinsics"][s], ex["target_intrinsics"][s], H, W, eps2d=e
+        gs, ex["target_extrinsics"][s], ex["target_intrinsics"][s], H, W, eps2d=e
       )
-      extra[key] += psnr(r["color"], ex["target_images"][s]).tolist()
-  out.update({f"psnr_{k}": float(np.mean(v)) for k, v in extra.items()})
+      vals[key] += psnr(r["color"], ex["target_images"][s]).tolist()
+  out.update({f"psnr_{k}": float(np.mean(v)) for k, v in vals.items()})
   return out
 
 
