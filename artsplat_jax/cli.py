@@ -389,22 +389,24 @@ def cmd_render(args) -> int:
   view = dict(
     camera=args.camera, azimuth=args.azimuth, elevation=args.elevation, distance=args.distance
   )
+  if not args.scale > 0:
+    return _err(f"--scale must be positive, got {args.scale}")
   if args.sweep:
     if args.joint:
       return _err("--sweep moves every part through its states; it takes no --joint")
     path = rerender.save_frames(
-      args.out, rerender.sweep_frames(recon, args.frames, **view), args.fps
+      args.out, rerender.sweep_frames(recon, args.frames, args.scale, **view), args.fps
     )
   elif args.orbit:
     if args.camera is not None or args.azimuth is not None:
       return _err("--orbit goes all around: give --elevation/--distance, not --camera or --azimuth")
     path = rerender.save_frames(
       args.out,
-      rerender.orbit_frames(recon, state, args.frames, args.elevation, args.distance),
+      rerender.orbit_frames(recon, state, args.frames, args.elevation, args.distance, args.scale),
       args.fps,
     )
   else:
-    path = rerender.save_image(args.out, rerender.render_view(recon, state, **view))
+    path = rerender.save_image(args.out, rerender.render_view(recon, state, args.scale, **view))
   print(f"wrote {path}")
   return 0
 
@@ -561,6 +563,13 @@ def build_parser() -> argparse.ArgumentParser:
   )
   rr.add_argument(
     "--camera", type=int, default=None, help="render from input camera K (cameras.json order)"
+  )
+  rr.add_argument(
+    "--scale",
+    type=float,
+    default=1.0,
+    help="image size as a multiple of the reconstruction's (e.g. 4 for a 224 px render of a "
+    "56 px model's reconstruction; default 1)",
   )
   rr.add_argument(
     "--azimuth",

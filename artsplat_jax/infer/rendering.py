@@ -9,7 +9,7 @@ from artsplat_jax.infer.articulate_recon import articulate_to
 from artsplat_jax.infer.reconstruction import Reconstruction
 from artsplat_jax.splat import EPS2D
 
-__all__ = ["render_gaussians", "render_state"]
+__all__ = ["grid_eps2d", "render_gaussians", "render_state"]
 
 
 def render_gaussians(
@@ -85,6 +85,20 @@ def render_gaussians(
   )
 
 
+def grid_eps2d(recon: Reconstruction, height: int, width: int) -> float:
+  """The rasterizer dilation (px² of a height x width render) that keeps `recon`'s Gaussians
+  as wide on screen as at its own image size (recon.height x recon.width, the model's grid).
+
+  The model trained its Gaussians through renders at its own grid with `EPS2D` px² there; a
+  downsampled model's are point-like and rely on that low-pass to fill a pixel. A render with
+  k-times finer pixels (k² = (height·width) / (recon.height·recon.width), the camera's K scaled
+  with it) needs EPS2D·k² for the same continuous image, as `predict.render_eps2d` gives the
+  evaluation's target views; at the reconstruction's own size this is EPS2D exactly.
+  """
+  own = max(int(recon.height), 1) * max(int(recon.width), 1)
+  return float(EPS2D) * (int(height) * int(width)) / own
+
+
 def render_state(
   recon: Reconstruction,
   target,
@@ -94,16 +108,22 @@ def render_state(
   width=None,
   background=(1.0, 1.0, 1.0),
   parts=None,
+  eps2d=None,
 ) -> dict:
-  """Articulate `recon` to `target` (see `articulate_to`) and render it.
+  """Articulate `recon` to `target` (see `articulate_to`) and render it from C cameras
+  (extrinsics [C, 3, 4] w2c, intrinsics [C, 3, 3] pixels of a height x width grid; default
+  size: the reconstruction's own). Returns `render_gaussians`' dict.
 
   parts: optional iterable of part ids (0 = base) to keep; others are muted (opacity 0 is
   dropped entirely), e.g. for per-part depth in TSDF meshing.
+  eps2d: the rasterizer dilation in px²; None (default) = `grid_eps2d` (EPS2D at the
+  reconstruction's own size, scaled with the pixel area for renders at another size, so a
+  finer grid keeps the splats' coverage instead of showing the background through them).
   """
   g = articulate_to(recon, target)
   if parts is not None:
     keep = np.isin(recon.part, np.asarray(list(parts)))
     g = g.take(keep)
-  return render_gaussians(
-    g, extrinsics, intrinsics, height or recon.height, width or recon.width, background
-  )
+  h, w = height or recon.height, width or recon.width
+  eps2d = grid_eps2d(recon, h, w) if eps2d is None else float(eps2d)
+  return render_gaussians(g, extrinsics, intrinsics, h, w, background, eps2d=eps2d)

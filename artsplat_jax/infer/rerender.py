@@ -3,7 +3,8 @@
 Views are either an input camera (index k in cameras.json order: state-major, k = s * V + v) or
 a camera at (azimuth, elevation) about the estimated up, looking at the object's centre
 (`frame.view_camera`; azimuth 0 = camera 0's side, elevation default = camera 0's own).
-Images are uint8 [H, W, 3] on a white background at the reconstruction's image size.
+Images are uint8 [H, W, 3] on a white background at the reconstruction's image size times
+`scale` (a finer grid of the same cameras; the dilation follows, `rendering.grid_eps2d`).
 """
 
 from __future__ import annotations
@@ -63,35 +64,49 @@ def choose_camera(
   return frame.view_camera(recon, az, el, distance)
 
 
-def render_view(recon: Reconstruction, state=0.0, **view) -> np.ndarray:
-  """uint8 [H, W, 3] of `recon` at articulation `state` (see `articulate_to`) from one view
-  (`choose_camera` keywords)."""
+def _scaled(recon: Reconstruction, K, scale: float):
+  """(K [N,3,3], height, width) of a render `scale` times the reconstruction's image size."""
+  scale = float(scale)
+  if not np.isfinite(scale) or scale <= 0:
+    raise ValueError(f"scale must be a positive number, got {scale}")
+  h, w = max(1, round(recon.height * scale)), max(1, round(recon.width * scale))
+  K = np.array(K, np.float32, copy=True)
+  # pixel coordinates (centres at +0.5) stretch with the grid: fx, fy, cx, cy by w/W and h/H
+  K[..., 0, :] *= w / recon.width
+  K[..., 1, :] *= h / recon.height
+  return K, h, w
+
+
+def _render(recon, state, ext, K, scale):
   from artsplat_jax.infer.rendering import render_state
 
+  K, h, w = _scaled(recon, K, scale)
+  return render_state(recon, state, ext, K, h, w)["color"]
+
+
+def render_view(recon: Reconstruction, state=0.0, scale: float = 1.0, **view) -> np.ndarray:
+  """uint8 [H·scale, W·scale, 3] of `recon` at articulation `state` (see `articulate_to`) from
+  one view (`choose_camera` keywords)."""
   ext, K = choose_camera(recon, **view)
-  return _to_uint8(render_state(recon, state, ext[:1], K[:1])["color"][0])
+  return _to_uint8(_render(recon, state, ext[:1], K[:1], scale)[0])
 
 
-def sweep_frames(recon: Reconstruction, n: int = 16, **view) -> list:
+def sweep_frames(recon: Reconstruction, n: int = 16, scale: float = 1.0, **view) -> list:
   """An articulation sweep t = 0 .. S-1 and back (ping-pong) from one view."""
-  from artsplat_jax.infer.rendering import render_state
-
   ext, K = choose_camera(recon, **view)
   ts = np.linspace(0.0, max(recon.num_states - 1, 1), max(int(n), 2))
-  frames = [_to_uint8(render_state(recon, float(t), ext[:1], K[:1])["color"][0]) for t in ts]
+  frames = [_to_uint8(_render(recon, float(t), ext[:1], K[:1], scale)[0]) for t in ts]
   return frames + frames[-2:0:-1]
 
 
 def orbit_frames(
-  recon: Reconstruction, state=0.0, n: int = 24, elevation=None, distance=None
+  recon: Reconstruction, state=0.0, n: int = 24, elevation=None, distance=None, scale=1.0
 ) -> list:
   """n views all around the object (azimuth 0..360) at articulation `state`."""
-  from artsplat_jax.infer.rendering import render_state
-
   el = camera0_elevation(recon) if elevation is None else elevation
   az = np.linspace(0.0, 360.0, max(int(n), 1), endpoint=False)
   ext, K = frame.view_camera(recon, az, np.full_like(az, el), distance)
-  return [_to_uint8(c) for c in render_state(recon, state, ext, K)["color"]]
+  return [_to_uint8(c) for c in _render(recon, state, ext, K, scale)]
 
 
 def save_image(path, image) -> Path:
