@@ -14,7 +14,8 @@ Gaussian came from (the majority view of its voxel) and the GT joints.
 `score` reruns `discover_parts` with each setting and prints, per split (single / multi joint),
 the share of objects with the right part count, the mean predicted count, the share of predicted
 parts seen in more than one state, the share of parts that take >= 90% of their Gaussians from
-one input view, and Ang / Pos as the evaluation protocol computes them
+one input view, the share of GT parts left unmatched (no predicted part of their joint type is
+left for them: scored 90° / 1.0), and Ang / Pos as the evaluation protocol computes them
 (`eval.protocol.match_to_gt` / `motion_metrics`). Choose on a validation-style store, never the
 test split.
 """
@@ -137,6 +138,9 @@ def score(args):
           one_view=float(np.mean(one_view)) if one_view else float("nan"),
           ang=float(np.mean(m.ang)),
           pos=float(np.mean(m.pos[rev])) if rev else float("nan"),
+          # GT parts left without a partner of their joint type (scored 90° / 1.0)
+          unmatched=len(m.unmatched_gt),
+          n_gt=len(gts),
         )
       )
     for split, rs in per.items():
@@ -152,18 +156,19 @@ def score(args):
             one_view=float(np.nanmean([r["one_view"] for r in rs])),
             ang=float(np.mean([r["ang"] for r in rs])),
             pos=float(np.nanmean([r["pos"] for r in rs])),
+            unmatched_gt=sum(r["unmatched"] for r in rs) / max(sum(r["n_gt"] for r in rs), 1),
           )
         )
   print(
     "| setting | split | objects | parts right | mean #pred | parts in >1 state | "
-    "parts from 1 view | Ang_m | Pos_m |"
+    "parts from 1 view | GT parts unmatched | Ang_m | Pos_m |"
   )
-  print("|---|---|---|---|---|---|---|---|---|")
+  print("|---|---|---|---|---|---|---|---|---|---|")
   for r in rows:
     print(
       f"| {r['setting']} | {r['split']} | {r['objects']} | {100 * r['right']:.0f}% | "
       f"{r['n_pred']:.1f} | {100 * r['both_states']:.0f}% | {100 * r['one_view']:.0f}% | "
-      f"{r['ang']:.1f} | {r['pos']:.3f} |"
+      f"{100 * r['unmatched_gt']:.0f}% | {r['ang']:.1f} | {r['pos']:.3f} |"
     )
   if args.json:
     Path(args.json).write_text(json.dumps(rows, indent=1))
