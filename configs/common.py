@@ -40,6 +40,7 @@ def base_config():
   c.data.view_curriculum = None  # (start_deg, ramp_steps): views near the first, widening
   c.data.max_joints = None  # e.g. 1: single-joint objects only
   c.data.downsample = 1  # store: frames downsampled by this integer factor
+  c.data.num_target_views = 0  # store: held-out GT views per state (loss.rgb.target_weight)
   # (height/width are then the downsampled size)
 
   # --- mesh: data × fsdp (Auto axes; see artsplat_jax/train/sharding.py)
@@ -97,6 +98,9 @@ def base_config():
       lpips_path=os.path.expanduser("~/.cache/artsplat_jax/lpips_vgg16.npz"),
       background=(1.0, 1.0, 1.0),
       gaussian_stride=1,
+      # held-out GT views in the rendering loss (needs data.num_target_views > 0; 0 = off,
+      # the paper's input-view loss only)
+      target_weight=0.0,
     )
   )
 

@@ -54,6 +54,10 @@ No argument (or "baseline") is tiny stage 1 itself with the probe's logging. Mod
               camera head learns on a trained model's tokens, every other output unchanged
   jointhead   train only the joint head and the CSA (their losses alone: joint, consistency,
               smoothness; rgb if the stage has it), on a trained model's tokens and cameras
+  heldout     (render stage) the rendering loss also renders 2 held-out GT views per state at
+              their GT cameras (`data.num_target_views=2`, `loss.rgb.target_weight=1`;
+              losses/render.py): input views alone can be reproduced by each view's own
+              splats, held-out ones need the views' splats to agree
   objpoints   the point-map loss in the object frame (`loss.points.frame="object"`, NOCS-style
               canonical coordinates per pixel; with `points`): dense per-pixel supervision of
               the object's orientation in each image
@@ -156,6 +160,11 @@ def _relaux(c):
   c.model.overrides["camera_view_bins_relative_read"] = False
 
 
+def _heldout(c):
+  c.data.num_target_views = 2
+  c.loss.rgb.target_weight = 1.0
+
+
 def _objpoints(c):
   c.loss.points.frame = "object"
 
@@ -194,6 +203,7 @@ MODIFICATIONS = dict(
   patch8=_patch8,
   objframe=_objframe,
   objpoints=_objpoints,
+  heldout=_heldout,
   half=_half,
   patch7=_patch7,
   stem=_stem,
@@ -226,6 +236,7 @@ _ORDER = (
   "camhead",
   "jointhead",
   "objpoints",
+  "heldout",
   "pose_first",
   "pose_only",
   "batch2",

@@ -152,3 +152,37 @@ def test_worker_processes_match_in_process(root):
   a = _take(iter(pipeline.make_dataset(_cfg(root))), 3)
   b = _take(iter(pipeline.make_dataset(_cfg(root, num_workers=2))), 3)
   assert _same(a, b)
+
+
+def test_held_out_target_views(root):
+  # num_target_views: T more views per state, never one of that state's inputs, in the
+  # inputs' canonical frame (the rendering loss's target_weight renders them at GT cameras)
+  b = next(iter(pipeline.make_dataset(_cfg(root, num_views=3, num_target_views=2))))
+  B, S, T, H, W = 2, 2, 2, 28, 28
+  assert b["target_images"].shape == (B, S, T, H, W, 3)
+  assert b["target_extrinsics"].shape == (B, S, T, 3, 4)
+  assert b["target_intrinsics"].shape == (B, S, T, 3, 3)
+  assert b["target_depth"].shape == (B, S, T, H, W) and b["target_part"].shape == (B, S, T, H, W)
+  for i in range(B):
+    for s in range(S):
+      for t in range(T):
+        d = np.abs(b["extrinsics"][i, s] - b["target_extrinsics"][i, s, t]).max(axis=(1, 2))
+        assert d.min() > 1e-4, "a target view is one of its state's inputs"
+  # same frame as the inputs: a target view's GT depth unprojected with its GT camera (pixel
+  # centres, canonical frame, lengths / r̄) lands on the surface the input views' points cover
+  from scipy.spatial import cKDTree
+
+  tree = cKDTree(b["points"][0][b["mask"][0]])
+  j, i = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
+  for s in range(S):
+    for t in range(T):
+      z = b["target_depth"][0, s, t]
+      K, E = b["target_intrinsics"][0, s, t], b["target_extrinsics"][0, s, t]
+      cam = np.stack([(j - K[0, 2]) / K[0, 0], (i - K[1, 2]) / K[1, 1], np.ones_like(j)], -1)
+      cam = (cam * z[..., None])[z > 0]
+      world = (cam - E[:, 3]) @ E[:, :3]  # R^T (p - t)
+      assert np.median(tree.query(world)[0]) < 0.05, (s, t)
+  with pytest.raises(ValueError, match="3 target views"):
+    next(iter(pipeline.make_dataset(_cfg(root, num_views=3, num_target_views=3))))
+  with pytest.raises(ValueError, match="num_target_views"):
+    pipeline.make_procedural_dataset(PipelineConfig(num_target_views=1, image_size=28))

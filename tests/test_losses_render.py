@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 import numpy as np
+import pytest
 
 from artsplat_jax import geometry as geo
 from artsplat_jax.geometry.joints import (
@@ -88,7 +89,9 @@ def test_perfect_joint_map_moves_state0_onto_state1():
   np.testing.assert_allclose(np.asarray(mq[0])[~rev], [[1, 0, 0, 0]] * int((~rev).sum()))
 
 
-def test_render_loss_gradients_reach_joint_map():
+def _preds_and_batch():
+  """(preds with the scene's Gaussians at identity cameras, batch with random images, the
+  identity extrinsic [3, 4], the predicted K [3, 3] in VGGT's convention)."""
   batch, jmap, means, _, _ = scene()
   n = (S, V, H, W)
   rng = np.random.default_rng(0)
@@ -109,7 +112,12 @@ def test_render_loss_gradients_reach_joint_map():
     intrinsics=jnp.broadcast_to(K3, (S, V, 3, 3)),
   )
   images = jnp.asarray(rng.random((S, V, H, W, 3)), jnp.float32)
-  b = dict(batch, images=images)
+  return preds, dict(batch, images=images), eye, K3
+
+
+def test_render_loss_gradients_reach_joint_map():
+  preds, b, _, _ = _preds_and_batch()
+  batch, jmap = b, preds["joint_map"]
   cfg = ml_collections.ConfigDict(
     dict(lpips_weight=0.0, background=(1.0, 1.0, 1.0), gaussian_stride=1)
   )
@@ -121,3 +129,41 @@ def test_render_loss_gradients_reach_joint_map():
   # θ of the revolute part and d of the prismatic part both move Gaussians: non-zero gradient.
   assert np.abs(grad[..., 9][np.asarray(batch["part"]) == 1]).sum() > 0
   assert np.abs(grad[..., 10][np.asarray(batch["part"]) == 2]).sum() > 0
+
+
+def test_held_out_views_render_at_their_gt_cameras():
+  preds, b, eye, K3 = _preds_and_batch()
+  cfg = ml_collections.ConfigDict(
+    dict(lpips_weight=0.0, background=(1.0, 1.0, 1.0), gaussian_stride=1, target_weight=0.5)
+  )
+  # two held-out views per state: the input camera itself (GT K in the pixel-centre
+  # convention = the predicted VGGT K + 0.5) and one turned by 10° about y
+  K_gt = geo.vggt_to_pixel_center_K(K3)
+  turn = jnp.concatenate(
+    [geo.rodrigues(jnp.array([0.0, 1.0, 0.0]), jnp.radians(10.0)), jnp.zeros((3, 1))], -1
+  )
+  t_ext = jnp.broadcast_to(jnp.stack([eye, turn]), (S, 2, 3, 4))
+  t_K = jnp.broadcast_to(K_gt, (S, 2, 3, 3))
+  from artsplat_jax.losses.render import render_states
+
+  own, _ = render_states(preds, b, cfg)
+  tb = dict(b, target_extrinsics=t_ext, target_intrinsics=t_K)
+  shown, _ = render_states(preds, tb, cfg, targets=True)
+  np.testing.assert_allclose(shown[:, 0], own[:, 0], atol=1e-6)  # same camera, same image
+  assert float(jnp.abs(shown[:, 1] - own[:, 0]).max()) > 0.05  # the turned one differs
+  # the loss adds target_weight x the held-out MSE, and its gradient reaches the Gaussians
+  targets = jnp.concatenate([b["images"], b["images"]], axis=1)
+  tb = dict(tb, target_images=targets)
+  out = render_loss(preds, tb, cfg)
+  want = float(jnp.mean((shown - targets) ** 2))
+  np.testing.assert_allclose(float(out["rgb_target_mse"]), want, rtol=1e-5)
+  np.testing.assert_allclose(float(out["rgb"]), float(out["rgb_mse"]) + 0.5 * want, rtol=1e-5)
+
+  def held_out(opac):
+    g = preds["gaussians"].replace(opacities=opac)
+    return render_loss(dict(preds, gaussians=g), tb, cfg)["rgb_target_mse"]
+
+  grad = jax.jit(jax.grad(held_out))(preds["gaussians"].opacities)
+  assert np.all(np.isfinite(np.asarray(grad))) and float(jnp.abs(grad).sum()) > 0
+  with pytest.raises(ValueError, match="num_target_views"):
+    render_loss(preds, b, cfg)

@@ -63,6 +63,9 @@ def test_modifications_change_only_their_part():
   assert loop.model_config(rb).camera_view_bins_relative_read
   with pytest.raises(ValueError, match="relaux needs relbins"):
     tiny_probe.get_config("relaux")
+  ho = tiny_probe.get_config("heldout")
+  assert ho.data.num_target_views == 2 and ho.loss.rgb.target_weight == 1.0
+  assert base.data.num_target_views == 0 and base.loss.rgb.target_weight == 0.0
   assert loop.model_config(tiny_probe.get_config("camhead")).trainable_groups == ("camera",)
   jh = tiny_probe.get_config("jointhead")
   assert loop.model_config(jh).trainable_groups == ("joint", "csa")

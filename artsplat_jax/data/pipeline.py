@@ -46,6 +46,9 @@ class PipelineConfig:
   max_joints: None, or drop objects with more joints (e.g. 1: single-joint objects only).
   downsample: integer factor (stored source): frames at (H/f, W/f) through
     `resample.downsample_frames`, for a cheaper low-resolution stage.
+  num_target_views: stored source: T more views per state, drawn from those that are not
+    inputs, as the target_* keys of `assemble_example` (canonical frame; held-out GT views for
+    the rendering loss's `target_weight`). 0 = none.
   """
 
   root: str = ""
@@ -68,6 +71,7 @@ class PipelineConfig:
   view_curriculum: tuple | None = None  # (start_deg, ramp_steps): widen the views' spread
   max_joints: int | None = None  # keep only objects with at most this many joints
   downsample: int = 1  # stored source: frames downsampled by this factor
+  num_target_views: int = 0  # stored source: held-out GT views per state (target_* keys)
   # on-the-fly source only
   image_size: int = 112
   categories: tuple = CATEGORIES
@@ -125,6 +129,7 @@ class SampleStoredExample(grain.transforms.RandomMap):
     view_curriculum=None,
     batch_size=1,
     downsample=1,
+    num_target_views=0,
   ):
     self.root = str(root)
     self.names = list(names)
@@ -132,6 +137,7 @@ class SampleStoredExample(grain.transforms.RandomMap):
     self.view_curriculum = None if view_curriculum is None else tuple(view_curriculum)
     self.batch_size = max(1, int(batch_size))
     self.downsample = int(downsample)
+    self.T = int(num_target_views)
     self._records = {}
 
   def record(self, index) -> store.ObjectRecord:
@@ -143,10 +149,10 @@ class SampleStoredExample(grain.transforms.RandomMap):
   def random_map(self, element, rng: np.random.Generator):
     position, index = element if self.view_curriculum is not None else (None, element)
     rec = self.record(int(index))
-    if rec.num_states < self.S or rec.num_views < self.V:
+    if rec.num_states < self.S or rec.num_views < self.V + self.T:
       raise ValueError(
         f"{rec.name}: has {rec.num_states} states x {rec.num_views} views, "
-        f"cannot sample S={self.S}, V={self.V}"
+        f"cannot sample S={self.S}, V={self.V}" + (f" + {self.T} target views" if self.T else "")
       )
     st = rng.choice(rec.num_states, self.S, replace=False)
     if self.view_curriculum is None:
@@ -154,8 +160,22 @@ class SampleStoredExample(grain.transforms.RandomMap):
     else:
       spread = view_spread_deg(int(position) // self.batch_size, *self.view_curriculum)
       views = curriculum_views(rec.extrinsics, st, self.V, spread, rng)
+    targets = None
+    if self.T:  # held-out views of each state: any of its views that is not an input
+      targets = np.stack(
+        [
+          rng.choice(np.setdiff1d(np.arange(rec.num_views), v), self.T, replace=False)
+          for v in views
+        ]
+      )
     return stored_example(
-      rec, st, views, self.max_parts, object_index=int(index), downsample=self.downsample
+      rec,
+      st,
+      views,
+      self.max_parts,
+      object_index=int(index),
+      targets=targets,
+      downsample=self.downsample,
     )
 
   def __getstate__(self):
@@ -261,6 +281,8 @@ def make_dataset(cfg: PipelineConfig) -> grain.IterDataset:
       f"PipelineConfig: num_states and num_views must be >= 1, got "
       f"{cfg.num_states}, {cfg.num_views}"
     )
+  if cfg.num_target_views < 0:
+    raise ValueError(f"PipelineConfig: num_target_views must be >= 0, got {cfg.num_target_views}")
   man = store.read_manifest(cfg.root)
   if cfg.split not in man["splits"]:
     raise ValueError(f"make_dataset: split {cfg.split!r} not in {list(man['splits'])}")
@@ -288,6 +310,7 @@ def make_dataset(cfg: PipelineConfig) -> grain.IterDataset:
     cfg.view_curriculum,
     cfg.batch_size,
     cfg.downsample,
+    cfg.num_target_views,
   )
   return _finish(
     grain.MapDataset.range(len(names)), cfg, tf, with_position=cfg.view_curriculum is not None
@@ -403,10 +426,15 @@ def make_procedural_dataset(cfg: PipelineConfig) -> grain.IterDataset:
     raise ValueError(
       f"make_procedural_dataset: image_size must be a multiple of 14, got {cfg.image_size}"
     )
-  if cfg.view_curriculum is not None or cfg.max_joints is not None or cfg.downsample != 1:
+  if (
+    cfg.view_curriculum is not None
+    or cfg.max_joints is not None
+    or cfg.downsample != 1
+    or cfg.num_target_views
+  ):
     raise ValueError(
-      "make_procedural_dataset: view_curriculum / max_joints / downsample apply "
-      "to stored datasets only (data.kind='store'; image_size sets the size here)"
+      "make_procedural_dataset: view_curriculum / max_joints / downsample / num_target_views "
+      "apply to stored datasets only (data.kind='store'; image_size sets the size here)"
     )
   tf = RenderProceduralExample(
     cfg.categories, cfg.image_size, cfg.num_states, cfg.num_views, cfg.max_parts, cfg.seed

@@ -7,6 +7,14 @@ are moved to s* by GT part labels (`geometry.parts.gaussians_to_state`) and rend
 input views of s* with the *predicted* cameras; the renders are compared with the V input images
 of s*. The intrinsics get VGGT's integer-pixel convention converted to the rasterizer's
 pixel-centre one (`geometry.vggt_to_pixel_center_K`), since the means were unprojected with it.
+
+Held-out views (DESIGN decision 4's "may add held-out GT views"; `target_weight` > 0, off by
+default and in the paper's configs): the same moved Gaussians are also rendered at each state's
+T target views (`data.num_target_views`: batch keys target_images [S, T, H, W, 3],
+target_extrinsics [S, T, 3, 4] canonical frame, target_intrinsics [S, T, 3, 3] pixel-centre
+convention) with their *GT* cameras and compared with those images (MSE): input views alone
+can be reproduced by each view's own splats while the other views' lie anywhere, which
+held-out views rule out.
 """
 
 import jax.numpy as jnp
@@ -35,12 +43,14 @@ def rgb_loss(rendered, target, cfg, lpips_params=None):
   return dict(rgb_mse=mse, rgb_lpips=lp, rgb=mse + cfg.lpips_weight * lp)
 
 
-def render_states(preds, batch, cfg):
+def render_states(preds, batch, cfg, targets: bool = False):
   """Render every state's input views from the Gaussians of all states moved to that state.
 
   preds: `gaussians` (means/quats/scales/opacities/sh with leading [S, V, H, W]), `joint_map`,
   `extrinsics` [S, V, 3, 4], `intrinsics` [S, V, 3, 3]. batch: `part`, `mask`, `joint_type`,
   `images`. cfg: `background` (3 floats), `gaussian_stride` (int; 1 = every pixel's Gaussian).
+  targets: render each state's held-out views instead, at the GT cameras of the batch's
+    target_extrinsics / target_intrinsics [S, T, ...] -> colours [S, T, H, W, 3].
   Returns ([S, V, H, W, 3] rendered colours, overflow [] bool): overflow is True when any
   render ran out of its static pair/tile buckets (its image is then incomplete; the trainer logs
   it as `rgb_overflow` so a too-small bucket never goes unnoticed).
@@ -50,7 +60,12 @@ def render_states(preds, batch, cfg):
 
   g = field(preds, "gaussians")
   jmap = field(preds, "joint_map")
-  extri, intri = field(preds, "extrinsics"), field(preds, "intrinsics")
+  if targets:
+    extri = batch["target_extrinsics"].astype(jnp.float32)
+    Ks = batch["target_intrinsics"].astype(jnp.float32)  # GT: pixel-centre convention already
+  else:
+    extri = field(preds, "extrinsics")
+    Ks = vggt_to_pixel_center_K(field(preds, "intrinsics"))
   n_states, _, h, w = batch["images"].shape[:4]
   st = int(cfg.gaussian_stride)
   sub = lambda x: x[:, :, ::st, ::st]
@@ -69,7 +84,7 @@ def render_states(preds, batch, cfg):
       sub(g.opacities).reshape(-1),
       flat(g.sh, g.sh.shape[-2:]),
       to_homogeneous(extri[s]),
-      vggt_to_pixel_center_K(intri[s]),
+      Ks[s],
       h,
       w,
       background=bg,
@@ -80,11 +95,24 @@ def render_states(preds, batch, cfg):
 
 
 def render_loss(preds, batch, cfg, lpips_params=None):
-  """Stage-2 rendering loss of one example. Returns dict: rgb_mse, rgb_lpips, rgb."""
+  """Stage-2 rendering loss of one example. Returns dict: rgb_mse, rgb_lpips, rgb (+
+  rgb_target_mse when cfg.target_weight > 0: rgb then adds target_weight · that MSE)."""
   rendered, overflow = render_states(preds, batch, cfg)
   h, w = rendered.shape[-3:-1]
   out = rgb_loss(
     rendered.reshape(-1, h, w, 3), batch["images"].reshape(-1, h, w, 3), cfg, lpips_params
   )
+  weight = float(cfg.get("target_weight", 0.0))
+  if weight > 0:
+    if "target_images" not in batch:
+      raise ValueError(
+        "loss.rgb.target_weight > 0 needs held-out views in the batch: set "
+        "data.num_target_views > 0 (stored datasets)"
+      )
+    shown, t_overflow = render_states(preds, batch, cfg, targets=True)
+    t_mse = jnp.mean((shown - batch["target_images"].astype(jnp.float32)) ** 2)
+    out["rgb_target_mse"] = t_mse
+    out["rgb"] = out["rgb"] + weight * t_mse
+    overflow = overflow | t_overflow
   out["rgb_overflow"] = overflow.astype(jnp.float32)
   return out

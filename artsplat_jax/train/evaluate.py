@@ -12,6 +12,8 @@ Camera metrics over the frames other than frame 0 (which defines the frame):
                         camera head collapses to when it learns nothing): the bar to beat
   centre_err            distance of predicted from GT camera centres (normalized units)
   psnr          of the stage-2 renders vs the input images (only when the rgb loss is on)
+  psnr_target   the same at the held-out views (when the batch has them:
+                data.num_target_views > 0): novel-view PSNR, which input-view PSNR can hide
 """
 
 import jax
@@ -72,6 +74,10 @@ def make_eval_step(
       rendered, _ = render_states(preds, batch, loss_cfg.rgb)
       mse = jnp.mean((rendered - batch["images"]) ** 2)
       out["psnr"] = -10.0 * jnp.log10(jnp.maximum(mse, 1e-10))
+      if "target_images" in batch:  # held-out views (data.num_target_views): novel-view PSNR
+        shown, _ = render_states(preds, batch, loss_cfg.rgb, targets=True)
+        t_mse = jnp.mean((shown - batch["target_images"]) ** 2)
+        out["psnr_target"] = -10.0 * jnp.log10(jnp.maximum(t_mse, 1e-10))
     return out
 
   def step(params, batch, lpips_params):
