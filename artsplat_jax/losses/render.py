@@ -13,8 +13,8 @@ default and in the paper's configs): the same moved Gaussians are also rendered 
 T target views (`data.num_target_views`: batch keys target_images [S, T, H, W, 3],
 target_extrinsics [S, T, 3, 4] canonical frame, target_intrinsics [S, T, 3, 3] pixel-centre
 convention) with their *GT* cameras and compared with those images (MSE): input views alone
-can be reproduced by each view's own splats while the other views' lie anywhere, which
-held-out views rule out.
+can be reproduced by each view's own splats while the other views' stay out of the way
+(behind the surface, faint, view-dependent in colour), which held-out views penalize.
 """
 
 import jax.numpy as jnp
