@@ -60,6 +60,11 @@ def camera_metrics(preds, batch):
   )
 
 
+def _psnr(mse):
+  """PSNR (dB) of images in [0, 1] from their mean squared error (floored at 1e-10)."""
+  return -10.0 * jnp.log10(jnp.maximum(mse, 1e-10))
+
+
 def make_eval_step(
   graphdef, loss_cfg, batch_sharding, const_sharding, metric_sharding, *, params_sharding
 ):
@@ -71,13 +76,15 @@ def make_eval_step(
     out.update(joint_metrics(preds, batch))
     out.update(camera_metrics(preds, batch))
     if loss_cfg.weights.rgb > 0:
-      rendered, _ = render_states(preds, batch, loss_cfg.rgb)
-      mse = jnp.mean((rendered - batch["images"]) ** 2)
-      out["psnr"] = -10.0 * jnp.log10(jnp.maximum(mse, 1e-10))
+      # the rendering loss has rendered the input views (and, with target_weight > 0, the
+      # held-out ones) already: its MSEs are the PSNRs' (the rasterizer is not rerun)
+      out["psnr"] = _psnr(out["rgb_mse"])
       if "target_images" in batch:  # held-out views (data.num_target_views): novel-view PSNR
-        shown, _ = render_states(preds, batch, loss_cfg.rgb, targets=True)
-        t_mse = jnp.mean((shown - batch["target_images"]) ** 2)
-        out["psnr_target"] = -10.0 * jnp.log10(jnp.maximum(t_mse, 1e-10))
+        t_mse = out.get("rgb_target_mse")
+        if t_mse is None:  # held-out views in the batch but not in the loss (weight 0)
+          shown, _ = render_states(preds, batch, loss_cfg.rgb, targets=True)
+          t_mse = jnp.mean((shown - batch["target_images"]) ** 2)
+        out["psnr_target"] = _psnr(t_mse)
     return out
 
   def step(params, batch, lpips_params):
