@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from helpers.infer import point_like_splats
 
 from artsplat_jax import model as model_lib
 from artsplat_jax.infer import predict as P
@@ -135,17 +136,7 @@ def test_render_eps2d_keeps_a_downsampled_models_coverage_at_the_finer_grid(tiny
   assert P.render_eps2d(cfg, (2, 4, 112, 112, 3)) == pytest.approx(4 * EPS2D)
   assert P.render_eps2d(cfg, (2, 4, 84, 84, 3)) == pytest.approx(EPS2D)  # not fitted: as is
   # one point-like Gaussian per 56² pixel centre, 2 units in front of an identity camera
-  K56 = np.array([[60.0, 0, 28], [0, 60.0, 28], [0, 0, 1]], np.float32)
-  j, i = np.meshgrid(np.arange(56) + 0.5, np.arange(56) + 0.5)
-  rays = np.stack([(j - 28) / 60, (i - 28) / 60, np.ones_like(j)], -1).reshape(-1, 3)
-  n = rays.shape[0]
-  g = dict(
-    means=(2.0 * rays).astype(np.float32),
-    quats=np.tile(np.float32([1, 0, 0, 0]), (n, 1)),
-    scales=np.full((n, 3), 1e-5, np.float32),
-    opacities=np.full(n, 0.99, np.float32),
-    sh=np.full((n, 1, 3), -1.0, np.float32),
-  )
+  g, K56 = point_like_splats(56, 60.0)
   E = np.eye(4, dtype=np.float32)[None, :3]
   K112 = np.diag(np.float32([2, 2, 1])) @ K56
   a56 = render_gaussians(g, E, K56[None], 56, 56)["alpha"].mean()

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from helpers.infer import point_like_splats
 
 from artsplat_jax import cli
 from artsplat_jax.infer import rerender
@@ -14,19 +15,12 @@ SIZE = 24  # the reconstruction's own (the model's) grid
 
 
 def _point_like_recon() -> Reconstruction:
-  """One near-point Gaussian (std 1e-5) per pixel centre of a SIZE² camera, 2 units in front of
-  it, like a downsampled model's splats: only the rasterizer's dilation gives them area."""
-  f, c = 30.0, SIZE / 2
-  j, i = np.meshgrid(np.arange(SIZE) + 0.5, np.arange(SIZE) + 0.5)
-  rays = np.stack([(j - c) / f, (i - c) / f, np.ones_like(j)], -1).reshape(-1, 3)
-  n = rays.shape[0]
-  K = np.array([[f, 0, c], [0, f, c], [0, 0, 1]], np.float32)
+  """`point_like_splats` of a SIZE² camera (focal 30 px) as a one-state, one-view
+  reconstruction at that camera's grid."""
+  g, K = point_like_splats(SIZE, 30.0)
+  n = g["means"].shape[0]
   return Reconstruction(
-    means=(2.0 * rays).astype(np.float32),
-    quats=np.tile(np.float32([1, 0, 0, 0]), (n, 1)),
-    scales=np.full((n, 3), 1e-5, np.float32),
-    opacities=np.full(n, 0.99, np.float32),
-    sh=np.full((n, 1, 3), -1.0, np.float32),  # black on the white background
+    **g,
     state=np.zeros(n, np.int32),
     part=np.zeros(n, np.int32),
     parts=[],

@@ -83,3 +83,22 @@ def synthetic_preds(n_per_part=600, with_drawer=True, seed=0, views=2):
     intrinsics=K,
     label=label.reshape(shp),
   )
+
+
+def point_like_splats(size: int, focal: float, depth: float = 2.0):
+  """One near-point Gaussian (std 1e-5, opacity 0.99, black) per pixel centre of a size²
+  camera with focal `focal` px and the principal point at the centre, `depth` units in front
+  of it, like a downsampled model's splats: only the rasterizer's dilation gives them area.
+  Returns (dict of the Gaussian fields [N], K [3, 3] in the pixel-centre convention)."""
+  c = size / 2
+  j, i = np.meshgrid(np.arange(size) + 0.5, np.arange(size) + 0.5)
+  rays = np.stack([(j - c) / focal, (i - c) / focal, np.ones_like(j)], -1).reshape(-1, 3)
+  n = rays.shape[0]
+  splats = dict(
+    means=(depth * rays).astype(np.float32),
+    quats=np.tile(np.float32([1, 0, 0, 0]), (n, 1)),
+    scales=np.full((n, 3), 1e-5, np.float32),
+    opacities=np.full(n, 0.99, np.float32),
+    sh=np.full((n, 1, 3), -1.0, np.float32),  # black on the white background
+  )
+  return splats, np.array([[focal, 0, c], [0, focal, c], [0, 0, 1]], np.float32)
