@@ -196,14 +196,17 @@ def _oracle_fn(args):
 
 def _model_fn(checkpoint, post):
   """The model's reconstruction function, rendered with the dilation of its own pixel grid
-  (`predict.render_eps2d`: EPS2D times the square of the factor its frames are box-filtered by)."""
+  (`rendering.grid_eps2d`: EPS2D at the reconstruction's size, times the ratio of pixel areas
+  at the frames' size, i.e. k² for a model fed k-times box-filtered frames)."""
   from artsplat_jax.infer import predict
+  from artsplat_jax.infer.rendering import grid_eps2d
 
   model = predict.load_model(checkpoint)
 
   def fn(ex):
     recon = predict.reconstruct_images(model, ex["images"], post)[0]
-    return recon, predict.render_eps2d(model.cfg, np.shape(ex["images"]))
+    h, w = np.shape(ex["images"])[-3:-1]  # the targets share the inputs' frame size
+    return recon, grid_eps2d(recon, h, w)
 
   return fn
 

@@ -24,7 +24,7 @@ bundled model (or `--checkpoint`):
 Comparing the columns says whether cameras, depth or appearance limit the renders. A model
 below the store's resolution sees its frames box-filtered (`predict.fit_to_model`), its per-pixel
 columns use the GT at that resolution, and renders take the protocol's dilation
-(`predict.render_eps2d`).
+(`rendering.grid_eps2d`: EPS2D·k²).
 """
 
 import argparse
@@ -52,6 +52,7 @@ def diagnose_object(model, ex):
   from artsplat_jax.infer import predict as P
   from artsplat_jax.infer.oracle import ORACLE_EPS2D, oracle_predictions
   from artsplat_jax.infer.rendering import render_gaussians
+  from artsplat_jax.splat import EPS2D
 
   # a model below the store's resolution sees box-filtered inputs (predict.fit_to_model): its
   # per-pixel outputs are compared with the inputs' GT at that resolution
@@ -88,7 +89,7 @@ def diagnose_object(model, ex):
     depth_scale=float(ratio),
   )
   tgt = ex["target_images"].reshape((-1, H, W, 3))
-  eps = P.render_eps2d(model.cfg, np.shape(ex["images"]))  # the protocol's dilation
+  eps = EPS2D * k**2  # the protocol's dilation (rendering.grid_eps2d at k-times finer pixels)
   out["psnr_white"] = float(np.mean(psnr(np.ones_like(tgt), tgt)))
 
   def oracle_discs(points, mask, depth, Ks, rgb):

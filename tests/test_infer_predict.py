@@ -123,26 +123,27 @@ def test_images_at_a_multiple_of_the_model_resolution_are_box_filtered_to_it(tin
     P.reconstruct_images(m, big, masks=masks[..., :56])
 
 
-def test_render_eps2d_keeps_a_downsampled_models_coverage_at_the_finer_grid(tiny):
+def test_protocol_dilation_keeps_a_downsampled_models_coverage_at_the_finer_grid(tiny):
   # A 56² model's Gaussians are point-like (it trained through 56² renders with EPS2D there);
   # rendered at 112² the dilation must be the model grid's (EPS2D * 2²) for the splats to cover
-  # what they covered in training.
-  from artsplat_jax.infer.rendering import render_gaussians
+  # what they covered in training. The evaluation takes it from `grid_eps2d` at the frames' size.
+  from artsplat_jax.infer.rendering import grid_eps2d, render_gaussians
   from artsplat_jax.splat import EPS2D
 
   _, _, path = tiny
-  cfg = P.load_model(path).cfg
-  assert P.render_eps2d(cfg, (2, 4, 56, 56, 3)) == pytest.approx(EPS2D)
-  assert P.render_eps2d(cfg, (2, 4, 112, 112, 3)) == pytest.approx(4 * EPS2D)
-  assert P.render_eps2d(cfg, (2, 4, 84, 84, 3)) == pytest.approx(EPS2D)  # not fitted: as is
+  m = P.load_model(path)
+  rng = np.random.default_rng(0)
+  eps = {}
+  for size in (56, 112, 84):  # 84: not a multiple of 56, so not box-filtered
+    x = rng.uniform(size=(2, 2, size, size, 3)).astype(np.float32)
+    eps[size] = grid_eps2d(P.reconstruct_images(m, x)[0], size, size)
+  assert eps == pytest.approx({56: EPS2D, 112: 4 * EPS2D, 84: EPS2D})
   # one point-like Gaussian per 56² pixel centre, 2 units in front of an identity camera
   g, K56 = point_like_splats(56, 60.0)
   E = np.eye(4, dtype=np.float32)[None, :3]
   K112 = np.diag(np.float32([2, 2, 1])) @ K56
   a56 = render_gaussians(g, E, K56[None], 56, 56)["alpha"].mean()
   a112_fine = render_gaussians(g, E, K112[None], 112, 112)["alpha"].mean()
-  a112 = render_gaussians(
-    g, E, K112[None], 112, 112, eps2d=P.render_eps2d(cfg, (1, 1, 112, 112, 3))
-  )["alpha"].mean()
+  a112 = render_gaussians(g, E, K112[None], 112, 112, eps2d=eps[112])["alpha"].mean()
   # (112² pixel centres fall between the 56² splats' centres, so a little less than at 56²)
   assert a56 > 0.95 and a112 > 0.9 and a112_fine < 0.6, (a56, a112, a112_fine)

@@ -30,7 +30,6 @@ __all__ = [
   "model_resolution",
   "check_images",
   "fit_to_model",
-  "render_eps2d",
   "predict",
   "reconstruct",
   "reconstruct_images",
@@ -145,24 +144,6 @@ def _fit_factor(h: int, w: int, cfg) -> int:
   res = model_resolution(cfg)
   k = w // res if w > res and w % res == 0 else 1
   return 1 if h % k else k
-
-
-def render_eps2d(cfg, frame_shape) -> float:
-  """The rasterizer's 2D dilation (px² of the render grid) for rendering a model's
-  reconstruction at the pixel size of frames of shape [..., H, W, 3] (the inputs' own size,
-  e.g. the evaluation's target views).
-
-  The dilation belongs to the model's pixel grid: a model fed k-times box-filtered frames
-  (`fit_to_model`) learnt its Gaussians through renders at its own resolution with `EPS2D` px²
-  there, and learnt to leave them point-like (std ~ 0.003 of a pixel footprint for the bundled
-  tiny model) since that low-pass fills the pixel. The same continuous image at k-times finer
-  pixels needs EPS2D·k²; with EPS2D alone each Gaussian covers a quarter of its footprint at
-  k = 2 and the background shows through. k = 1 (frames at the model's resolution) -> EPS2D.
-  """
-  from artsplat_jax.splat import EPS2D
-
-  h, w = int(frame_shape[-3]), int(frame_shape[-2])
-  return float(EPS2D) * _fit_factor(h, w, cfg) ** 2
 
 
 def fit_to_model(images, cfg, masks=None):

@@ -92,8 +92,8 @@ def grid_eps2d(recon: Reconstruction, height: int, width: int) -> float:
   The model trained its Gaussians through renders at its own grid with `EPS2D` px² there; a
   downsampled model's are point-like and rely on that low-pass to fill a pixel. A render with
   k-times finer pixels (k² = (height·width) / (recon.height·recon.width), the camera's K scaled
-  with it) needs EPS2D·k² for the same continuous image, as `predict.render_eps2d` gives the
-  evaluation's target views; at the reconstruction's own size this is EPS2D exactly.
+  with it) needs EPS2D·k² for the same continuous image (the evaluation's target views of a 56²
+  model on a 112² store: k = 2); at the reconstruction's own size this is EPS2D exactly.
   """
   own = max(int(recon.height), 1) * max(int(recon.width), 1)
   return float(EPS2D) * (int(height) * int(width)) / own
