@@ -155,26 +155,33 @@ def cmd_reconstruct(args) -> int:
   # The paper runs at 448 (VGGT-1B's pos-embed table is stored for 518); small models at the
   # size they were built for.
   size = args.size or predict.model_resolution(cfg)
-  steps = tqdm(total=4, desc="reconstruct", unit="step", disable=args.no_progress)
   if args.images:
     images, files = img_io.load_labelled_images(args.images, args.states, size)
   else:
     images, files = img_io.load_state_folders(args.input, size)
   predict.check_images(images, cfg, warn_small=False)  # predict() warns later
-  steps.update(1)
-  model = predict.load_model(args.checkpoint)
-  steps.update(1)
-  recon, _ = predict.reconstruct_images(
-    model, images, post, remove_background=not args.keep_background
-  )
-  steps.update(1)
-  if args.overwrite:
-    _clear_outputs(args.out, export.EXPORT_OUTPUTS)
-  export.export_all(
-    args.out, recon, images=images, files=files, gifs=not args.no_gifs, urdf_scale=args.metric_scale
-  )
-  steps.update(1)
-  steps.close()
+  # The bar starts once the inputs are read and is cleared when it closes (also on an error),
+  # so an error stays one `artsplat: error:` line.
+  with tqdm(
+    total=4, initial=1, desc="reconstruct", unit="step", disable=args.no_progress, leave=False
+  ) as steps:
+    model = predict.load_model(args.checkpoint)
+    steps.update(1)
+    recon, _ = predict.reconstruct_images(
+      model, images, post, remove_background=not args.keep_background
+    )
+    steps.update(1)
+    if args.overwrite:
+      _clear_outputs(args.out, export.EXPORT_OUTPUTS)
+    export.export_all(
+      args.out,
+      recon,
+      images=images,
+      files=files,
+      gifs=not args.no_gifs,
+      urdf_scale=args.metric_scale,
+    )
+    steps.update(1)
   _say(
     f"{recon.num_gaussians} Gaussians, {len(recon.parts)} moving part(s); post-processing "
     f"{recon.timings['total']:.2f} s, forward {recon.timings['forward']:.2f} s"
@@ -220,6 +227,11 @@ def cmd_evaluate(args) -> int:
   bad = _check_out(args.out)
   if bad:
     return _err(bad)
+  if not (Path(args.data) / "manifest.json").is_file():
+    return _err(
+      f"--data {args.data}: no dataset there (no manifest.json); build one with "
+      f"`artsplat data --out {args.data} --test 20 --supersample 3` (see artsplat data --help)"
+    )
   names = store.read_manifest(args.data)["splits"].get(args.split, [])
   if not names:
     return _err(f"dataset {args.data} has no objects in split {args.split!r}")
@@ -387,8 +399,17 @@ def cmd_render(args) -> int:
   from artsplat_jax.infer import rerender
   from artsplat_jax.infer.reconstruction_file import load_reconstruction
 
+  rerender.check_out_suffix(args.out, animation=args.sweep or args.orbit)
   recon, _ = load_reconstruction(args.reconstruction)
   state = _joint_targets(args.joint) if args.joint else args.state
+  if args.joint:
+    known = [p.index for p in recon.parts]
+    unknown = sorted(set(state) - set(known))
+    if unknown:
+      return _err(
+        f"--joint: no part {', '.join(map(str, unknown))} in {args.reconstruction} "
+        f"(its moving parts: {', '.join(map(str, known)) or 'none, it is static'}; joints.json)"
+      )
   view = dict(
     camera=args.camera, azimuth=args.azimuth, elevation=args.elevation, distance=args.distance
   )
@@ -416,6 +437,7 @@ def cmd_render(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
   from artsplat_jax import __version__
+  from artsplat_jax.data.procedural import CATEGORIES
 
   p = argparse.ArgumentParser(
     prog="artsplat",
@@ -523,7 +545,13 @@ def build_parser() -> argparse.ArgumentParser:
     "outputs and print the joint errors.",
   )
   d.add_argument("--out", default="artsplat_demo", help="output folder")
-  d.add_argument("--category", default="cabinet")
+  d.add_argument(
+    "--category",
+    default="cabinet",
+    choices=CATEGORIES,
+    metavar="CATEGORY",
+    help=f"procedural category: {', '.join(CATEGORIES)} (default cabinet)",
+  )
   d.add_argument("--seed", type=int, default=0)
   d.add_argument("--size", type=int, default=112, help="image size (multiple of 14)")
   d.add_argument("--oracle", action="store_true", help="use GT instead of the model")
@@ -598,6 +626,7 @@ def build_parser() -> argparse.ArgumentParser:
   rr.add_argument("--frames", type=int, default=24, help="frames of a sweep/orbit")
   rr.add_argument("--fps", type=int, default=10)
   rr.add_argument("--out", required=True, help="image (.png) or animation (.gif/.mp4) file")
+  _add_verbosity(rr, argparse.SUPPRESS)
   rr.set_defaults(fn=cmd_render)
 
   sub.add_parser("data", help="build datasets (artsplat data --help)", add_help=False)

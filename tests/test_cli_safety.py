@@ -157,6 +157,23 @@ def test_inputs_are_checked_before_the_model_loads(tmp_path, capsys, ckpt, no_mo
   assert "multiple of 14" in capsys.readouterr().err
 
 
+def test_an_input_error_is_one_line_even_with_progress_bars(tmp_path, capsys, ckpt, no_model_load):
+  # with progress bars on (no --no-progress), a bad input folder prints the error line only
+  assert cli.main(["reconstruct", str(tmp_path / "nope"), "--out", str(tmp_path / "o")]) == 2
+  err = capsys.readouterr().err
+  assert err.strip().splitlines() == [f"artsplat: error: input {tmp_path / 'nope'}: not a folder"]
+
+
+def test_demo_category_and_evaluate_data_are_checked_first(tmp_path, capsys, no_model_load):
+  with pytest.raises(SystemExit) as e:  # argparse: the valid categories are listed
+    cli.main(["demo", "--out", str(tmp_path / "d"), "--category", "sofa"])
+  assert e.value.code == 2 and "choose from 'cabinet'" in capsys.readouterr().err
+  assert not (tmp_path / "d").exists()  # nothing built, nothing loaded
+  assert cli.main(["evaluate", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "e")]) == 2
+  err = capsys.readouterr().err
+  assert "no dataset there" in err and "artsplat data --out" in err and "read_manifest" not in err
+
+
 def test_post_settings_are_checked_before_the_model_loads(tmp_path, capsys, ckpt, no_model_load):
   ok = _folder(tmp_path / "ok")
   base = ["reconstruct", str(ok), "--out", str(tmp_path / "o"), "--checkpoint", str(ckpt)]

@@ -133,7 +133,28 @@ def test_render_errors_are_clear(saved, tmp_path, capsys):
   assert "input cameras 0..3" in capsys.readouterr().err
   assert cli.main(["render", str(out), "--camera", "1", "--azimuth", "3", "--out", png]) == 2
   assert cli.main(["render", str(out), "--joint", "7=0.1", "--out", png]) == 2
-  assert "parts 1..2" in capsys.readouterr().err
+  err = capsys.readouterr().err
+  assert "no part 7" in err and "moving parts: 1, 2" in err
   assert cli.main(["render", str(out), "--joint", "x", "--out", png]) == 2
   assert cli.main(["render", str(out), "--sweep", "--out", str(tmp_path / "a.avi")]) == 2
   assert ".gif or .mp4" in capsys.readouterr().err
+  # the output's kind is checked by its suffix before anything renders (no silent JPEG)
+  for args, want in (
+    (["--out", str(tmp_path / "x.jpg")], "an image is written as .png"),
+    (["--out", str(tmp_path / "noext")], "an image is written as .png"),
+    (["--sweep", "--out", png], "an animation (--sweep/--orbit) is written as .gif or .mp4"),
+  ):
+    assert cli.main(["render", str(out), *args]) == 2
+    assert want in capsys.readouterr().err, args
+  assert not (tmp_path / "x.jpg").exists()
+  # another of the output files is named as not the reconstruction, without numpy's pickle hint
+  assert cli.main(["render", str(out / "joints.json"), "--out", png]) == 2
+  err = capsys.readouterr().err
+  assert "not a reconstruction.npz" in err and "pickle" not in err
+
+
+def test_render_takes_quiet_after_the_subcommand(saved, tmp_path, capsys):
+  _, out = saved
+  png = tmp_path / "q.png"
+  assert cli.main(["render", str(out), "--state", "1", "-q", "--out", str(png)]) == 0
+  assert png.is_file() and capsys.readouterr().err == ""

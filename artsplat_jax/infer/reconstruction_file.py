@@ -97,11 +97,18 @@ def load_reconstruction(path) -> tuple[Reconstruction, dict]:
       f"{path}: no saved reconstruction (`artsplat reconstruct` and "
       f"`artsplat demo` write {FILENAME} into their --out folder)"
     )
+  hint = (
+    f"give the --out folder of `artsplat reconstruct` / `artsplat demo`, or the {FILENAME} in it"
+  )
+  if path.suffix.lower() != ".npz":
+    raise ValueError(f"{path}: not a {FILENAME} ({hint})")
   try:
     z = np.load(path, allow_pickle=False)
     fmt = str(z["format"]) if "format" in z.files else None
   except Exception as e:  # a truncated or foreign file
-    raise ValueError(f"{path}: not a readable {FILENAME} ({type(e).__name__}: {e})") from None
+    raise ValueError(
+      f"{path}: not a readable {FILENAME} ({type(e).__name__}: {str(e).split('.')[0]}; {hint})"
+    ) from None
   if fmt != FORMAT:
     raise ValueError(f"{path}: format {fmt!r}, expected {FORMAT!r}")
   diag = json.loads(str(z["part_diagnostics"]))

@@ -22,6 +22,7 @@ __all__ = [
   "render_view",
   "sweep_frames",
   "orbit_frames",
+  "check_out_suffix",
   "save_image",
   "save_frames",
 ]
@@ -109,9 +110,28 @@ def orbit_frames(
   return [_to_uint8(c) for c in _render(recon, state, ext, K, scale)]
 
 
+IMAGE_SUFFIXES = (".png",)
+ANIMATION_SUFFIXES = (".gif", ".mp4")
+
+
+def check_out_suffix(path, animation: bool) -> None:
+  """ValueError naming the accepted suffixes unless `path` ends in one for this kind of output
+  (an image: .png; an animation: .gif or .mp4); checked before any rendering."""
+  ok = ANIMATION_SUFFIXES if animation else IMAGE_SUFFIXES
+  suffix = Path(path).suffix.lower()
+  if suffix not in ok:
+    kind = "an animation (--sweep/--orbit)" if animation else "an image"
+    raise ValueError(
+      f"--out {path}: {kind} is written as {' or '.join(ok)}"
+      + ("" if animation else "; --sweep or --orbit write .gif or .mp4")
+    )
+
+
 def save_image(path, image) -> Path:
+  """uint8 [H, W, 3] as a PNG (`IMAGE_SUFFIXES`)."""
   from PIL import Image
 
+  check_out_suffix(path, animation=False)
   path = Path(path)
   path.parent.mkdir(parents=True, exist_ok=True)
   Image.fromarray(np.asarray(image, np.uint8)).save(path)
@@ -120,27 +140,8 @@ def save_image(path, image) -> Path:
 
 def save_frames(path, frames, fps: int = 10) -> Path:
   """Frames as an animated GIF (.gif, looping, 1/fps s per frame) or an MP4 (.mp4, needs the
-  imageio-ffmpeg package)."""
-  import imageio.v2 as imageio
+  imageio-ffmpeg package): `export.write_animation`, the writer of the exported animations."""
+  from artsplat_jax.infer.export.animation import write_animation
 
-  path = Path(path)
-  path.parent.mkdir(parents=True, exist_ok=True)
-  suffix = path.suffix.lower()
-  if suffix == ".gif":
-    # imageio's pillow plugin reads `duration` in milliseconds per frame.
-    imageio.mimsave(str(path), frames, duration=1000.0 / fps, loop=0)
-  elif suffix == ".mp4":
-    try:
-      import imageio_ffmpeg  # noqa: F401
-    except ImportError:
-      raise ValueError(
-        f"{path}: writing MP4 needs the imageio-ffmpeg package "
-        "(pip install imageio-ffmpeg), or write a .gif"
-      ) from None
-    # libx264 wants even sizes: pad by repeating the last row/column.
-    h, w = frames[0].shape[:2]
-    frames = [np.pad(f, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge") for f in frames]
-    imageio.mimsave(str(path), frames, fps=fps, macro_block_size=1)
-  else:
-    raise ValueError(f"{path}: animations are written as .gif or .mp4")
-  return path
+  check_out_suffix(path, animation=True)
+  return write_animation(path, frames, fps)

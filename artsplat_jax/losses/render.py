@@ -21,7 +21,6 @@ import jax.numpy as jnp
 
 from artsplat_jax.geometry import to_homogeneous, vggt_to_pixel_center_K
 from artsplat_jax.losses._masked import field
-from artsplat_jax.losses.lpips import lpips
 
 
 def rgb_loss(rendered, target, cfg, lpips_params=None):
@@ -37,6 +36,10 @@ def rgb_loss(rendered, target, cfg, lpips_params=None):
   if cfg.lpips_weight > 0:
     if lpips_params is None:
       raise ValueError("rgb_loss: lpips_weight > 0 but no LPIPS parameters were given")
+    # imported here, not at the top: the package must not import `losses.lpips` itself, or
+    # `python -m artsplat_jax.losses.lpips` (its weight converter) warns from runpy
+    from artsplat_jax.losses.lpips import lpips
+
     lp = jnp.mean(lpips(lpips_params, rendered.astype(jnp.float32), target))
   else:
     lp = jnp.zeros((), jnp.float32)

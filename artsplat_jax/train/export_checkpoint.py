@@ -1,15 +1,17 @@
 """Export a training run's parameters as an inference checkpoint (config.json + params.npz).
 
-  python -m artsplat_jax.train.export --config=configs/tiny_stage1.py \
-      --workdir=/work/runs/tiny_stage1 --out=artsplat_jax/assets/tiny [--step=N] [-v 0]
+  python -m artsplat_jax.train.export --config=configs/tiny_stage2.py --workdir=runs/tiny_stage2
+      --out=my_ckpt [--step=N] [--command="..."] [-v 0]
 
-(`train/export.py` is only that command's name; the code is this module.) It prints one line;
-absl's `-v 0` (`--verbosity=0`) shows orbax's INFO log as well.
+(one command line; `train/export.py` is only that command's name, the code is this module).
+`--config` is the run's own config with the same overrides it was trained with. It prints one
+line; absl's `-v 0` (`--verbosity=0`) shows orbax's INFO log as well.
 
 The output folder (written by `model.checkpoint_formats`) is what
 `artsplat_jax.infer.predict.load_model` reads (and what `artsplat demo` / `reconstruct` use by
-default when written to artsplat_jax/assets/tiny). Next to the parameters it writes VERSION.json: the package version, the git commit, the training step, the
-config and the exact command, so a shipped checkpoint says where it came from.
+default when written to artsplat_jax/assets/tiny). Next to the parameters it writes
+VERSION.json: the package version, the git commit, the training step, the config and the exact
+command, so a shipped checkpoint says where it came from.
 """
 
 import datetime
@@ -86,6 +88,10 @@ def main(argv=None):
   flags.DEFINE_string("command", "", "The training command(s) to record in VERSION.json.")
   flags.mark_flags_as_required(["config", "workdir", "out"])
   FLAGS = flags.FLAGS
+  # --help lists the key flags of the main module (`python -m artsplat_jax.train.export` is a
+  # thin wrapper): register ours as its, or --help shows none of them.
+  for name in ("config", "workdir", "out", "step", "command"):
+    FLAGS.register_key_flag_for_module(sys.argv[0], FLAGS[name])
 
   def _main(_):
     from absl import logging

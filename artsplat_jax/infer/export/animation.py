@@ -48,6 +48,13 @@ def write_animation(path, frames, fps: int = 10) -> Path:
     # imageio's pillow GIF writer reads `duration` in milliseconds per frame.
     imageio.mimsave(str(path), frames, duration=1000.0 / fps, loop=0)
   elif path.suffix.lower() == ".mp4":
+    try:
+      import imageio_ffmpeg  # noqa: F401
+    except ImportError:
+      raise ValueError(
+        f"{path}: writing MP4 needs the imageio-ffmpeg package "
+        "(pip install imageio-ffmpeg), or write a .gif"
+      ) from None
     h, w = frames[0].shape[:2]
     if h % 2 or w % 2:  # yuv420p needs even sizes: pad with the edge pixels
       frames = [np.pad(f, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge") for f in frames]
