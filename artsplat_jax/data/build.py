@@ -270,7 +270,8 @@ def _write_manifest(root, jobs, args) -> dict:
   return manifest
 
 
-def parse_args(argv=None):
+def build_parser() -> argparse.ArgumentParser:
+  """The builder's argument parser (`parse_args` adds the checks that need the values)."""
   p = argparse.ArgumentParser(prog="artsplat data", description=__doc__.split("\n\n")[0])
   p.add_argument("--out", required=True, type=Path, help="dataset root")
   p.add_argument("--train", type=int, default=0, help="procedural train objects")
@@ -309,6 +310,11 @@ def parse_args(argv=None):
     help="comma list: build only these splits of the object list (names, seeds "
     "and cameras stay those of the full --train/--val/--test list)",
   )
+  return p
+
+
+def parse_args(argv=None):
+  p = build_parser()
   a = p.parse_args(argv)
   anc = a.out
   while not anc.exists() and anc != anc.parent:
