@@ -1,6 +1,6 @@
 """Ablation: tiny stage 1 without L_consist and L_smooth (the joint map's structural terms).
 
-  python train.py --config=configs/ablation_no_consist_smooth.py --workdir=runs/abl_no_cs
+python train.py --config=configs/ablation_no_consist_smooth.py --workdir=runs/abl_no_cs
 """
 
 from configs import tiny_stage1

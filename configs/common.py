@@ -39,6 +39,7 @@ def base_config():
   # training curricula (store only; validation always samples the whole hemisphere):
   c.data.view_curriculum = None  # (start_deg, ramp_steps): views near the first, widening
   c.data.max_joints = None  # e.g. 1: single-joint objects only
+  c.data.mixed_type_repeat = 1  # draw objects mixing joint types k times as often (1: off)
   c.data.downsample = 1  # store: frames downsampled by this integer factor
   c.data.num_target_views = 0  # store: held-out GT views per state (loss.rgb.target_weight)
   # (height/width are then the downsampled size)

@@ -58,6 +58,9 @@ No argument (or "baseline") is tiny stage 1 itself with the probe's logging. Mod
               their GT cameras (`data.num_target_views=2`, `loss.rgb.target_weight=1`;
               losses/render.py): input views alone can be reproduced by each view's own
               splats, held-out ones need the views' splats to agree
+  mixed4      objects whose joints mix types (doors and drawers: 93 of the 740 proc112 training
+              objects) are drawn 4 times as often (`data.mixed_type_repeat=4`; training stream
+              only): the type head makes one choice per object on them
   objpoints   the point-map loss in the object frame (`loss.points.frame="object"`, NOCS-style
               canonical coordinates per pixel; with `points`): dense per-pixel supervision of
               the object's orientation in each image
@@ -165,6 +168,10 @@ def _heldout(c):
   c.loss.rgb.target_weight = 1.0
 
 
+def _mixed4(c):
+  c.data.mixed_type_repeat = 4
+
+
 def _objpoints(c):
   c.loss.points.frame = "object"
 
@@ -204,6 +211,7 @@ MODIFICATIONS = dict(
   objframe=_objframe,
   objpoints=_objpoints,
   heldout=_heldout,
+  mixed4=_mixed4,
   half=_half,
   patch7=_patch7,
   stem=_stem,
@@ -237,6 +245,7 @@ _ORDER = (
   "jointhead",
   "objpoints",
   "heldout",
+  "mixed4",
   "pose_first",
   "pose_only",
   "batch2",

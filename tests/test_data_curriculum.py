@@ -99,9 +99,51 @@ def test_max_joints_keeps_single_joint_objects(root):
     pipeline.make_dataset(_cfg(root, max_joints=0))
 
 
+def _mixes_types(b, i):
+  """Whether example i of batch b has both a revolute and a prismatic joint."""
+  t = b["joint_type"][i][b["part_valid"][i]]
+  return bool(np.any(t == 1) and np.any(t == 2))
+
+
+def test_mixed_type_repeat_draws_mixed_objects_k_times(root):
+  names = pipeline.store.read_manifest(root)["splits"]["train"]
+  mixed = [n for n in names if len(set(pipeline.joint_types(root, n))) > 1]
+  assert 0 < len(mixed) < len(names), mixed  # the fixture has both kinds
+  for k in (1, 3):
+    it = iter(pipeline.make_dataset(_cfg(root, mixed_type_repeat=k, num_epochs=1)))
+    seen = [_mixes_types(b, i) for b in it for i in range(b["images"].shape[0])]
+    # one epoch: every object once, the mixed ones k times (drop_remainder may cut one batch)
+    total = len(names) + (k - 1) * len(mixed)
+    assert total - 1 <= len(seen) <= total
+    assert sum(seen) >= k * len(mixed) - 1 and len(seen) - sum(seen) >= len(names) - len(mixed) - 1
+  with pytest.raises(ValueError, match="mixed_type_repeat must be >= 1"):
+    pipeline.make_dataset(_cfg(root, mixed_type_repeat=0))
+
+
+def test_mixed_type_repeat_shapes_the_training_stream_only(root, monkeypatch):
+  from artsplat_jax.train import data as data_lib
+  from configs import tiny_probe
+
+  c = tiny_probe.get_config("mixed4")
+  c.data.root = str(root)
+  assert c.data.mixed_type_repeat == 4 and tiny_probe.get_config().data.mixed_type_repeat == 1
+  got = {}
+
+  def spy(cfg):
+    got[cfg.split] = cfg.mixed_type_repeat
+    return []
+
+  monkeypatch.setattr(pipeline, "make_dataset", spy)
+  for split in ("train", "val"):
+    data_lib.make_iterator(c.data, split, process_index=0, process_count=1)
+  assert got == {"train": 4, "val": 1}  # validation measures the stored distribution
+
+
 def test_curricula_refused_for_the_on_the_fly_source():
   with pytest.raises(ValueError, match="stored datasets only"):
     pipeline.make_procedural_dataset(PipelineConfig(view_curriculum=(20.0, 10)))
+  with pytest.raises(ValueError, match="stored datasets only"):
+    pipeline.make_procedural_dataset(PipelineConfig(mixed_type_repeat=2))
 
 
 def test_downsampled_pipeline_keeps_the_contract(root):

@@ -64,6 +64,7 @@ def test_paper_hyperparameters_in_full_configs():
     assert not m.camera_object_frame and m.camera_view_bins == () and m.patch_embed == "dino"
     assert not m.camera_view_bins_relative and c.train.init_fresh == ()
     assert c.data.view_curriculum is None and c.data.max_joints is None
+    assert c.data.mixed_type_repeat == 1
     assert not loop.model_config(c).use_point_head
   assert c2.loss.weights.rgb == 1.0 and c2.loss.rgb.lpips_weight == 0.1
   assert (c1.total_steps, c2.total_steps) == (80_000, 40_000)

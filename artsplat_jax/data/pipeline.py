@@ -44,6 +44,8 @@ class PipelineConfig:
     example lie within `view_spread_deg(step, ...)` of the first one (see there); the step is
     the example's position in this process's stream divided by batch_size.
   max_joints: None, or drop objects with more joints (e.g. 1: single-joint objects only).
+  mixed_type_repeat: k >= 1; objects whose joints mix types (doors and drawers) are listed k
+    times in the split, so they are drawn k times as often (1: as stored).
   downsample: integer factor (stored source): frames at (H/f, W/f) through
     `resample.downsample_frames`, for a cheaper low-resolution stage.
   num_target_views: stored source: T more views per state, drawn from those that are not
@@ -70,6 +72,7 @@ class PipelineConfig:
   # curricula (stored source, training only; see `view_spread_deg` and `max_joints`)
   view_curriculum: tuple | None = None  # (start_deg, ramp_steps): widen the views' spread
   max_joints: int | None = None  # keep only objects with at most this many joints
+  mixed_type_repeat: int = 1  # draw objects that mix joint types this many times as often
   downsample: int = 1  # stored source: frames downsampled by this factor
   num_target_views: int = 0  # stored source: held-out GT views per state (target_* keys)
   # on-the-fly source only
@@ -296,6 +299,12 @@ def make_dataset(cfg: PipelineConfig) -> grain.IterDataset:
         f"make_dataset: no object of split {cfg.split!r} in {cfg.root} has at "
         f"most max_joints={cfg.max_joints} joints"
       )
+  if int(cfg.mixed_type_repeat) < 1:
+    raise ValueError(f"PipelineConfig: mixed_type_repeat must be >= 1, got {cfg.mixed_type_repeat}")
+  if cfg.mixed_type_repeat > 1:
+    # listed again after the split (not interleaved): the shuffle spreads the copies
+    mixed = [n for n in names if len(set(joint_types(cfg.root, n))) > 1]
+    names = names + mixed * (int(cfg.mixed_type_repeat) - 1)
   if cfg.view_curriculum is not None and len(cfg.view_curriculum) != 2:
     raise ValueError(
       f"PipelineConfig: view_curriculum must be (start_deg, ramp_steps), got "
@@ -317,9 +326,14 @@ def make_dataset(cfg: PipelineConfig) -> grain.IterDataset:
   )
 
 
+def joint_types(root, name) -> list:
+  """Joint types (1 revolute, 2 prismatic) of stored object `name`'s joints (its meta.json)."""
+  return list(store.ObjectRecord(root, name).meta["joints"]["types"])
+
+
 def num_joints(root, name) -> int:
   """Number of joints of stored object `name` (from its meta.json)."""
-  return len(store.ObjectRecord(root, name).meta["joints"]["types"])
+  return len(joint_types(root, name))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -431,10 +445,11 @@ def make_procedural_dataset(cfg: PipelineConfig) -> grain.IterDataset:
     or cfg.max_joints is not None
     or cfg.downsample != 1
     or cfg.num_target_views
+    or cfg.mixed_type_repeat != 1
   ):
     raise ValueError(
-      "make_procedural_dataset: view_curriculum / max_joints / downsample / num_target_views "
-      "apply to stored datasets only (data.kind='store'; image_size sets the size here)"
+      "make_procedural_dataset: view_curriculum / max_joints / mixed_type_repeat / downsample / "
+      "num_target_views apply to stored datasets only (data.kind='store'; image_size sets the size here)"
     )
   tf = RenderProceduralExample(
     cfg.categories, cfg.image_size, cfg.num_states, cfg.num_views, cfg.max_parts, cfg.seed

@@ -86,6 +86,7 @@ def make_iterator(cfg, split: str = "train", *, process_index=None, process_coun
         else None
       ),
       max_joints=cfg.get("max_joints") if train else None,
+      mixed_type_repeat=int(cfg.get("mixed_type_repeat", 1)) if train else 1,
     )
     if cfg.kind == "procedural" and cfg.height != cfg.width:
       raise ValueError("data.kind='procedural' renders square images: set height == width")
