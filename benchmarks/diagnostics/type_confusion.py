@@ -66,11 +66,12 @@ def main():
   ap.add_argument("--config", required=True, help="the model's training config (data settings)")
   ap.add_argument("--root", required=True, help="the training store")
   ap.add_argument("--examples", type=int, default=150)
+  ap.add_argument("--splits", default="train,val", help="comma-separated: train, val")
   args = ap.parse_args()
   config = _config(args.config, args.root)
   model = predict.load_model(args.checkpoint)
   names = ("static", "revolute", "prismatic")
-  for split in ("train", "val"):
+  for split in args.splits.split(","):
     conf, mixed = confusion(model, data_lib.make_iterator(config.data, split), args.examples)
     print(f"== {split}: {args.examples} examples, GT-moving pixels by GT type (rows) -> predicted")
     for i in (1, 2):
