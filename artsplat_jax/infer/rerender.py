@@ -140,8 +140,8 @@ def save_image(path, image) -> Path:
 
 def save_frames(path, frames, fps: int = 10) -> Path:
   """Frames as an animated GIF (.gif, looping, 1/fps s per frame) or an MP4 (.mp4, needs the
-  imageio-ffmpeg package): `export.write_animation`, the writer of the exported animations."""
+  imageio-ffmpeg package): `export.write_animation`, the writer of the exported animations,
+  which also refuses any other suffix (the CLI checks it before rendering, `check_out_suffix`)."""
   from artsplat_jax.infer.export.animation import write_animation
 
-  check_out_suffix(path, animation=True)
   return write_animation(path, frames, fps)
