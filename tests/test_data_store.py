@@ -127,6 +127,27 @@ def test_train_extra_grows_the_train_split_in_place(tmp_path):
   assert store.ObjectRecord(root, after["train"][2]).num_states == 3
 
 
+def test_train_more_blocks_follow_the_extras_with_their_own_categories():
+  """--train-more N:CATS appends train objects of those categories after --train-extra's; the
+  objects before it keep their names and seeds; bad specs fail at parse time, naming the flag."""
+  base_args = ["--out", "x", "--train", "3", "--val", "1", "--test", "1", "--train-extra", "2"]
+  base = build.make_jobs(build.parse_args(base_args))
+  more = build.make_jobs(
+    build.parse_args(base_args + ["--train-more", "3:oven,cabinet", "--train-more", "1:faucet"])
+  )
+  assert more[: len(base)] == base
+  added = more[len(base) :]
+  assert [j["split"] for j in added] == ["train"] * 4
+  assert {j["category"] for j in added[:3]} == {"oven", "cabinet"}
+  assert added[3]["category"] == "faucet"
+  assert all(j["name"].startswith(f"proc_{j['category']}_") for j in added)
+  assert len({j["seed"] for j in more}) == len(more)  # disjoint seeds across all blocks
+  assert not {j["name"] for j in added} & {j["name"] for j in base}
+  for bad in ("3", "x:oven", "3:", "3:sofa", "-1:oven"):
+    with pytest.raises(SystemExit):
+      build.parse_args(base_args + ["--train-more", bad])
+
+
 def test_broken_object_is_reported_and_skipped(tmp_path):
   pm = tmp_path / "pm"
   (pm / "bad1").mkdir(parents=True)

@@ -5,6 +5,10 @@
     # later: 1700 more train objects in the same store (the existing 360 are kept as they are)
     python -m artsplat_jax.data.build --out /work/data_cache/proc112 --size 112 \
         --train 300 --val 20 --test 40 --train-extra 1700 --workers 2
+    # and then 400 more of the categories whose objects mix drawers and doors
+    python -m artsplat_jax.data.build --out /work/data_cache/proc112 --size 112 \
+        --train 300 --val 20 --test 40 --train-extra 1700 \
+        --train-more 400:cabinet,oven,refrigerator --workers 2
 
 Splits are by object. train/val objects get the training layout (App. A: `--states` states x
 `--views` views, default 16 x 48); test objects the evaluation layout (App. C: 2 states x
@@ -180,6 +184,31 @@ def build_object(job: dict) -> dict:
     )
 
 
+def _categories(text: str | None, flag: str) -> list[str]:
+  """A comma list of procedural categories (None: all of them); unknown names are an error."""
+  cats = [c.strip() for c in text.split(",") if c.strip()] if text else list(CATEGORIES)
+  for c in cats:
+    if c not in CATEGORIES:
+      raise ValueError(f"build: unknown category {c!r} in {flag}; choose from {CATEGORIES}")
+  if not cats:
+    raise ValueError(f"build: {flag} names no category")
+  return cats
+
+
+def _train_more(text: str) -> tuple[int, list[str]]:
+  """argparse type of --train-more: 'N:cat1,cat2' -> (N, [cat1, cat2])."""
+  n, sep, cats = text.partition(":")
+  try:
+    if not sep or not cats.strip() or int(n) < 0:
+      raise ValueError
+    return int(n), _categories(cats, f"--train-more {text}")
+  except ValueError as e:
+    detail = f" ({e})" if str(e) else ""
+    raise argparse.ArgumentTypeError(
+      f"expected N:CATEGORIES, e.g. 400:cabinet,oven,refrigerator; got {text!r}{detail}"
+    ) from None
+
+
 def make_jobs(args) -> list[dict]:
   """The build's object list: procedural objects (balanced over categories) and PM folders."""
   common = dict(
@@ -191,23 +220,22 @@ def make_jobs(args) -> list[dict]:
     supersample=args.supersample,
   )
   jobs = []
-  cats = [c for c in (args.categories.split(",") if args.categories else CATEGORIES)]
-  for c in cats:
-    if c not in CATEGORIES:
-      raise ValueError(f"build: unknown category {c!r}; choose from {CATEGORIES}")
+  cats = _categories(args.categories, "--categories")
   offset = 0
-  # --train-extra objects take the global indices after the test split's, so a store grows its
-  # train split in place (resume) while every existing object, val and test included, keeps
-  # its name, seed and cameras.
-  for split, n in (
-    ("train", args.train),
-    ("val", args.val),
-    ("test", args.test),
-    ("train", args.train_extra),
-  ):
+  # --train-extra objects take the global indices after the test split's, and each --train-more
+  # block the indices after those, so a store grows its train split in place (resume) while
+  # every existing object, val and test included, keeps its name, seed and cameras.
+  blocks = [
+    ("train", args.train, cats),
+    ("val", args.val, cats),
+    ("test", args.test, cats),
+    ("train", args.train_extra, cats),
+  ]
+  blocks += [("train", n, more) for n, more in (args.train_more or [])]
+  for split, n, block_cats in blocks:
     for i in range(n):
       gi = offset + i  # global index: disjoint seeds across splits
-      cat = cats[gi % len(cats)]
+      cat = block_cats[gi % len(block_cats)]
       seed = args.seed * 1_000_003 + gi
       jobs.append(
         dict(
@@ -295,6 +323,15 @@ def build_parser() -> argparse.ArgumentParser:
     default=0,
     help="more train objects after the test split's indices: grows an existing store's train "
     "split (same --train/--val/--test/--seed) without changing any existing object",
+  )
+  p.add_argument(
+    "--train-more",
+    type=_train_more,
+    action="append",
+    metavar="N:CATEGORIES",
+    help="N more train objects of these procedural categories (comma list), after the "
+    "--train-extra indices; repeatable, the blocks follow one another in the order given "
+    "(e.g. 400:cabinet,oven,refrigerator for more objects that mix joint types)",
   )
   p.add_argument("--no-progress", action="store_true")
   p.add_argument(
