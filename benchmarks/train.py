@@ -27,16 +27,14 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def tiny_config(stage, probe=None, config=None):
   """The step's config: tiny stage `stage`, a tiny_probe argument `probe`, or `config`
-  "MODULE:ARG" (configs/MODULE.py's get_config(ARG)); probes and configs on synthetic data at
-  their own frame size."""
-  import importlib
-
+  "MODULE:ARG" or "configs/MODULE.py:ARG" (`config_spec.load_config`); probes and configs on
+  synthetic data at their own frame size."""
+  from artsplat_jax.train.config_spec import load_config
   from configs import tiny_probe, tiny_stage1, tiny_stage2
 
   if probe is not None or config is not None:
     if config is not None:
-      mod, _, arg = config.partition(":")
-      c = importlib.import_module(f"configs.{mod}").get_config(arg or None)
+      c = load_config(config)
     else:
       c = tiny_probe.get_config(probe)
     c.data.kind = "synthetic"  # the step alone, at the probe's size (data.height)

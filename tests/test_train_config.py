@@ -134,3 +134,24 @@ def test_every_data_key_reaches_the_pipeline_by_one_mapping():
   extra = ml_collections.ConfigDict(dict(c.to_dict(), colour_jitter=0.1))
   with pytest.raises(ValueError, match="colour_jitter reaches no PipelineConfig field"):
     data_lib.pipeline_config(extra)
+
+
+def test_config_spec_loads_what_train_py_would(tmp_path):
+  """config_spec.load_config reads "file.py[:arg]" and "module[:arg]" as train.py's --config
+  does (no ':' -> the file's default), and names the spec in its errors."""
+  from artsplat_jax.train.config_spec import load_config
+  from configs import tiny_long
+
+  want = tiny_long.get_config("render+viewjoints")
+  by_file = load_config(str(ROOT / "configs" / "tiny_long.py") + ":render+viewjoints")
+  by_module = load_config("tiny_long:render+viewjoints")
+  assert by_file.to_dict() == want.to_dict() == by_module.to_dict()
+  assert load_config("tiny_long").to_dict() == tiny_long.get_config().to_dict()
+  assert load_config("tiny_long").to_dict() != want.to_dict()  # the argument does reach it
+  with pytest.raises(FileNotFoundError, match="nope.py"):
+    load_config(str(tmp_path / "nope.py") + ":x")
+  with pytest.raises(ModuleNotFoundError, match="configs.nope"):
+    load_config("nope:x")
+  (tmp_path / "empty.py").write_text("X = 1\n")
+  with pytest.raises(ValueError, match="get_config"):
+    load_config(str(tmp_path / "empty.py"))

@@ -20,16 +20,7 @@ import numpy as np
 from artsplat_jax.geometry.joints import JM_TYPE
 from artsplat_jax.infer import predict
 from artsplat_jax.train import data as data_lib
-
-
-def _config(spec, root):
-  import importlib
-
-  path, _, arg = spec.partition(":")
-  mod = importlib.import_module(path.removesuffix(".py").replace("/", "."))
-  c = mod.get_config(arg or None)
-  c.data.root = root
-  return c
+from artsplat_jax.train.config_spec import load_config
 
 
 def confusion(model, it, n):
@@ -68,7 +59,8 @@ def main():
   ap.add_argument("--examples", type=int, default=150)
   ap.add_argument("--splits", default="train,val", help="comma-separated: train, val")
   args = ap.parse_args()
-  config = _config(args.config, args.root)
+  config = load_config(args.config)
+  config.data.root = args.root
   model = predict.load_model(args.checkpoint)
   names = ("static", "revolute", "prismatic")
   for split in args.splits.split(","):

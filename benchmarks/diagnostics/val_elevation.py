@@ -29,20 +29,14 @@ def main(argv=None):
   a = ap.parse_args(argv)
 
   import jax.numpy as jnp
-  from ml_collections import config_flags  # noqa: F401  (the config file imports it)
 
   from artsplat_jax.geometry import rotation_angle
   from artsplat_jax.geometry.view_bins import view_angles
   from artsplat_jax.infer import predict
   from artsplat_jax.train import data as data_lib
+  from artsplat_jax.train.config_spec import load_config
 
-  path, _, arg = a.config.partition(":")
-  import importlib.util
-
-  spec = importlib.util.spec_from_file_location("cfg", path)
-  mod = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(mod)
-  cfg = mod.get_config(arg) if arg else mod.get_config()
+  cfg = load_config(a.config)
   cfg.data.root = a.data
   it = data_lib.make_iterator(cfg.data, "val")
   batches = [next(it) for _ in range(cfg.train.eval_batches)]
