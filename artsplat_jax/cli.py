@@ -399,7 +399,7 @@ def cmd_render(args) -> int:
   from artsplat_jax.infer import rerender
   from artsplat_jax.infer.reconstruction_file import load_reconstruction
 
-  rerender.check_out_suffix(args.out, animation=args.sweep or args.orbit)
+  rerender.check_out_suffix(args.out, animation=args.sweep or args.orbit, cli=True)
   recon, _ = load_reconstruction(args.reconstruction)
   state = _joint_targets(args.joint) if args.joint else args.state
   if args.joint:

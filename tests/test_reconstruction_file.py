@@ -147,6 +147,10 @@ def test_render_errors_are_clear(saved, tmp_path, capsys):
     assert cli.main(["render", str(out), *args]) == 2
     assert want in capsys.readouterr().err, args
   assert not (tmp_path / "x.jpg").exists()
+  # from Python the same check speaks of the path only, not of the CLI's flags
+  with pytest.raises(ValueError) as e:
+    rerender.save_image(tmp_path / "y.jpg", np.zeros((2, 2, 3), np.uint8))
+  assert str(e.value) == f"{tmp_path / 'y.jpg'}: an image is written as .png"
   # another of the output files is named as not the reconstruction, without numpy's pickle hint
   assert cli.main(["render", str(out / "joints.json"), "--out", png]) == 2
   err = capsys.readouterr().err

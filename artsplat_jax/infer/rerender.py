@@ -114,12 +114,16 @@ IMAGE_SUFFIXES = (".png",)
 ANIMATION_SUFFIXES = (".gif", ".mp4")
 
 
-def check_out_suffix(path, animation: bool) -> None:
+def check_out_suffix(path, animation: bool, *, cli: bool = False) -> None:
   """ValueError naming the accepted suffixes unless `path` ends in one for this kind of output
-  (an image: .png; an animation: .gif or .mp4); checked before any rendering."""
+  (an image: .png; an animation: .gif or .mp4); checked before any rendering. `cli`: word the
+  message for `artsplat render` (its --out, --sweep and --orbit flags)."""
   ok = ANIMATION_SUFFIXES if animation else IMAGE_SUFFIXES
   suffix = Path(path).suffix.lower()
   if suffix not in ok:
+    if not cli:
+      kind = "an animation" if animation else "an image"
+      raise ValueError(f"{path}: {kind} is written as {' or '.join(ok)}")
     kind = "an animation (--sweep/--orbit)" if animation else "an image"
     raise ValueError(
       f"--out {path}: {kind} is written as {' or '.join(ok)}"
