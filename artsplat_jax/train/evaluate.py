@@ -1,7 +1,12 @@
 """Validation step: loss terms plus interpretable joint and appearance errors on a batch.
 
-Per-pixel metrics over the GT pixel sets of the batch (means over the B objects):
+Per-pixel metrics over the GT pixel sets of each example, averaged over the examples that have
+pixels in that set (an example with no revolute pixel, say, does not count toward pivot_err and
+theta_err: it is left out of their mean, not counted as 0):
   type_acc      argmax of the type logits equals the GT type (foreground)
+  type_recall_revolute / type_recall_prismatic
+                the same over the GT revolute / prismatic pixels only (type_acc is mostly the
+                static pixels; these show a model that gives a whole object one joint type)
   axis_err_deg  sign-invariant angle between predicted and GT axis (moving pixels)
   pivot_err     d_perp of the predicted pivot from the GT axis line (revolute pixels)
   theta_err_deg |θ − θ*| in degrees (revolute); d_err |d − d*| (prismatic, normalized units)
@@ -27,25 +32,32 @@ from artsplat_jax.losses._masked import masked_mean
 
 
 def joint_metrics(preds, batch):
-  """Interpretable per-pixel errors of one example (see module docstring). -> dict of []."""
+  """Interpretable per-pixel errors of one example (see module docstring).
+
+  -> (values, weights): dicts of [] with the same keys; a weight is 1 when the example has a
+  pixel in the metric's set, else 0 (its value is then 0 and the means leave it out).
+  """
   jm, gt, fg = preds.joint_map.astype(jnp.float32), batch["joint_map"], batch["mask"]
   rev = fg & (gt[..., JM_TYPE][..., JointType.REVOLUTE] > 0.5)
   pri = fg & (gt[..., JM_TYPE][..., JointType.PRISMATIC] > 0.5)
-  acc = (jnp.argmax(jm[..., JM_TYPE], -1) == jnp.argmax(gt[..., JM_TYPE], -1)).astype(jnp.float32)
-  return dict(
-    type_acc=masked_mean(acc, fg),
-    axis_err_deg=masked_mean(
-      geo.axis_angle_error_deg(jm[..., JM_AXIS], gt[..., JM_AXIS]), rev | pri
+  pred_type = jnp.argmax(jm[..., JM_TYPE], -1)
+  acc = (pred_type == jnp.argmax(gt[..., JM_TYPE], -1)).astype(jnp.float32)
+  terms = dict(
+    type_acc=(acc, fg),
+    type_recall_revolute=((pred_type == JointType.REVOLUTE).astype(jnp.float32), rev),
+    type_recall_prismatic=((pred_type == JointType.PRISMATIC).astype(jnp.float32), pri),
+    axis_err_deg=(geo.axis_angle_error_deg(jm[..., JM_AXIS], gt[..., JM_AXIS]), rev | pri),
+    pivot_err=(
+      geo.perpendicular_distance(jm[..., JM_PIVOT], gt[..., JM_PIVOT], gt[..., JM_AXIS]),
+      rev,
     ),
-    pivot_err=masked_mean(
-      geo.perpendicular_distance(jm[..., JM_PIVOT], gt[..., JM_PIVOT], gt[..., JM_AXIS]), rev
-    ),
-    theta_err_deg=masked_mean(jnp.degrees(jnp.abs(jm[..., JM_THETA] - gt[..., JM_THETA])), rev),
-    d_err=masked_mean(jnp.abs(jm[..., JM_D] - gt[..., JM_D]), pri),
-    depth_absrel=masked_mean(
-      jnp.abs(preds.depth - batch["depth"]) / jnp.maximum(batch["depth"], 1e-6), fg
-    ),
+    theta_err_deg=(jnp.degrees(jnp.abs(jm[..., JM_THETA] - gt[..., JM_THETA])), rev),
+    d_err=(jnp.abs(jm[..., JM_D] - gt[..., JM_D]), pri),
+    depth_absrel=(jnp.abs(preds.depth - batch["depth"]) / jnp.maximum(batch["depth"], 1e-6), fg),
   )
+  values = {k: masked_mean(v, m) for k, (v, m) in terms.items()}
+  weights = {k: jnp.any(m).astype(jnp.float32) for k, (_, m) in terms.items()}
+  return values, weights
 
 
 def camera_metrics(preds, batch):
@@ -68,12 +80,15 @@ def _psnr(mse):
 def make_eval_step(
   graphdef, loss_cfg, batch_sharding, const_sharding, metric_sharding, *, params_sharding
 ):
-  """jit of f(params, batch, lpips_params) -> dict of mean validation metrics."""
+  """jit of f(params, batch, lpips_params) -> (sums, counts): per metric the sum of its
+  per-example values over the batch's examples that count for it, and how many did
+  (`mean_metrics` turns the sums of several batches into means)."""
 
   def one(params, batch, lpips_params):
     preds = model_lib.apply(graphdef, params, batch["images"])
     out = dict(compute_losses(preds, batch, loss_cfg, lpips_params))
-    out.update(joint_metrics(preds, batch))
+    joint, weights = joint_metrics(preds, batch)
+    out.update(joint)
     out.update(camera_metrics(preds, batch))
     if loss_cfg.weights.rgb > 0:
       # the rendering loss has rendered the input views (and, with target_weight > 0, the
@@ -85,14 +100,29 @@ def make_eval_step(
           shown, _ = render_states(preds, batch, loss_cfg.rgb, targets=True)
           t_mse = jnp.mean((shown - batch["target_images"]) ** 2)
         out["psnr_target"] = _psnr(t_mse)
-    return out
+    weights = {k: weights.get(k, jnp.float32(1.0)) for k in out}  # the rest: every example
+    return out, weights
 
   def step(params, batch, lpips_params):
-    out = jax.vmap(lambda b: one(params, b, lpips_params))(batch)
-    return jax.tree.map(jnp.mean, out)
+    out, weights = jax.vmap(lambda b: one(params, b, lpips_params))(batch)
+    sums = {k: jnp.sum(v * weights[k]) for k, v in out.items()}
+    return sums, jax.tree.map(jnp.sum, weights)
 
   return jax.jit(
     step,
     in_shardings=(params_sharding, batch_sharding, const_sharding),
     out_shardings=metric_sharding,
   )
+
+
+def mean_metrics(batches):
+  """Means over the examples of several eval-step results [(sums, counts), ...] -> dict.
+
+  A metric no example counted for (no prismatic pixel in any batch, say) is left out.
+  """
+  sums, counts = {}, {}
+  for s, c in batches:
+    for k in s:
+      sums[k] = sums.get(k, 0.0) + float(s[k])
+      counts[k] = counts.get(k, 0.0) + float(c[k])
+  return {k: sums[k] / counts[k] for k in sums if counts[k] > 0}

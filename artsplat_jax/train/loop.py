@@ -28,7 +28,7 @@ from artsplat_jax.train import data as data_lib
 from artsplat_jax.train import sharding as sh
 from artsplat_jax.train import state as state_lib
 from artsplat_jax.train.checkpoint import Checkpointer
-from artsplat_jax.train.evaluate import make_eval_step
+from artsplat_jax.train.evaluate import make_eval_step, mean_metrics
 from artsplat_jax.train.logging import MetricWriter, last_logged, to_floats
 from artsplat_jax.train.optimizer import lr_schedule, make_optimizer, optimizer_labels
 from artsplat_jax.train.step import make_train_step
@@ -161,13 +161,13 @@ def _meta(config, step):
 def evaluate(setup: Setup, config, state):
   """Mean validation metrics over `train.eval_batches` batches of the val split."""
   it = data_lib.make_iterator(config.data, "val")
-  acc = None
-  n = config.train.eval_batches
-  for _ in range(n):
+  results = []
+  for _ in range(config.train.eval_batches):
     batch = sh.to_global(next(it), setup.mesh)
-    m = to_floats(setup.eval_fn(state_lib.eval_params(state), batch, setup.lpips_params))
-    acc = m if acc is None else {k: acc[k] + m[k] for k in acc}
-  return {k: v / n for k, v in acc.items()}
+    results.append(
+      jax.device_get(setup.eval_fn(state_lib.eval_params(state), batch, setup.lpips_params))
+    )
+  return mean_metrics(results)
 
 
 def warm_start_params(init_from, state, model_cfg, fresh=()):
