@@ -6,7 +6,8 @@
 Reads each work directory's metrics.jsonl (written by train.py) and prints, per probe, the
 validation metrics over steps and elapsed training time: camera rotation error beside the
 identity guess (the constant a camera head that learned nothing predicts), axis error, type
-accuracy and depth AbsRel. Elapsed time is wall-clock between logged records, summed over
+accuracy (and, for runs since session 16, its recall on the GT revolute / prismatic pixels) and
+depth AbsRel. Elapsed time is wall-clock between logged records, summed over
 restarts (a resumed run's replayed steps are counted once, from the last record per step).
 `--plot` also draws the curves (matplotlib, in the `dev` extra): camera rotation error with the
 identity guess dashed, axis error and depth AbsRel, over steps.
@@ -22,6 +23,8 @@ COLUMNS = (
   ("centre_err", "centre", "{:.2f}"),
   ("axis_err_deg", "axis°", "{:.1f}"),
   ("type_acc", "type", "{:.2f}"),
+  ("type_recall_revolute", "rev type", "{:.2f}"),  # logged since session 16
+  ("type_recall_prismatic", "pri type", "{:.2f}"),
   ("theta_err_deg", "θ°", "{:.1f}"),
   ("depth_absrel", "AbsRel", "{:.3f}"),
   ("pose", "pose", "{:.3f}"),
