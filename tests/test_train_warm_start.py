@@ -103,3 +103,26 @@ def test_init_fresh_lets_named_parameters_start_from_their_initialization(traine
     np.testing.assert_array_equal(np.asarray(v), np.asarray(ref).astype(v.dtype))
   with pytest.raises(ValueError, match="exported model folder"):
     loop.warm_start_params(workdir, fresh, setup.model_cfg, (head,))
+
+
+def test_export_records_the_runs_own_config_and_names_a_differing_one(tmp_path, capsys):
+  """VERSION.json gets the config the checkpoint was saved with; a --config that differs from
+  it (an override not repeated) is named in a warning, the model still exports."""
+  import json
+
+  from artsplat_jax.train.loop import _meta
+
+  c = smoke_config(**{"total_steps": 7})
+  setup = loop.build(c, sharding.make_mesh(1, 1))
+  ck = Checkpointer(tmp_path / "w" / "checkpoints", async_save=False)
+  ck.save(2, setup.state, meta=_meta(c, 2))
+  ck.close()
+  given = smoke_config()  # total_steps not overridden
+  out = export(given, tmp_path / "w", tmp_path / "e")
+  err = capsys.readouterr().err
+  assert "total_steps (given" in err and "run 7)" in err
+  version = json.loads((out / "VERSION.json").read_text())
+  assert version["config"]["total_steps"] == 7 and version["step"] == 2
+  # the same config as the run's: no warning
+  export(c, tmp_path / "w", tmp_path / "e2")
+  assert "warning" not in capsys.readouterr().err

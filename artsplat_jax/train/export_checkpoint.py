@@ -4,8 +4,10 @@
       --out=my_ckpt [--step=N] [--command="..."] [-v 0]
 
 (one command line; `train/export.py` is only that command's name, the code is this module).
-`--config` is the run's own config with the same overrides it was trained with. It prints one
-line; absl's `-v 0` (`--verbosity=0`) shows orbax's INFO log as well.
+`--config` is the run's own config (its model settings must match the checkpoint); where other
+settings differ from the run's, which its checkpoint records (overrides not repeated, say), a
+warning names them and VERSION.json records the run's. It prints one line; absl's `-v 0`
+(`--verbosity=0`) shows orbax's INFO log as well.
 
 The output folder (written by `model.checkpoint_formats`) is what
 `artsplat_jax.infer.predict.load_model` reads (and what `artsplat demo` / `reconstruct` use by
@@ -38,11 +40,25 @@ def _git_commit() -> str:
     return "unknown"
 
 
+def config_differences(given: dict, run: dict, prefix: str = "") -> list[str]:
+  """'key (given X, run Y)' for every leaf where two config dicts differ (dotted keys)."""
+  out = []
+  for k in sorted(set(given) | set(run)):
+    a, b = given.get(k, "<missing>"), run.get(k, "<missing>")
+    if isinstance(a, dict) and isinstance(b, dict):
+      out += config_differences(a, b, f"{prefix}{k}.")
+    elif a != b:
+      out.append(f"{prefix}{k} (given {a!r}, run {b!r})")
+  return out
+
+
 def export(config, workdir, out, step=None, *, extra=None) -> Path:
   """Restore the parameters of `workdir`'s checkpoint `step` (default: latest) into `out`.
 
   Only the parameters travel (no optimizer state), in float32: their EMA when the run kept one
-  (`optim.ema_decay`). Returns the output path.
+  (`optim.ema_decay`). VERSION.json's config is the run's own (from the checkpoint's meta): a
+  `config` that differs from it (overrides not repeated, say) is named in a warning. Returns the
+  output path.
   """
   from artsplat_jax import __version__
   from artsplat_jax.train import loop, sharding
@@ -60,7 +76,21 @@ def export(config, workdir, out, step=None, *, extra=None) -> Path:
   mesh = sharding.make_mesh(1, 1, devices=jax.devices()[:1])
   setup = loop.build(config, mesh, abstract_only=True)
   state = ckpt.restore_state_only(step, setup.state)
+  given = json.loads(config.to_json_best_effort())
+  run_config = ckpt.restore_meta(step).get("config")
   ckpt.close()
+  if run_config is not None and run_config != given:
+    # the model's shape matched (the state restored), so only settings such as the schedule
+    # or the data root differ: VERSION.json records what the run really trained with
+    diffs = config_differences(given, run_config)
+    print(
+      f"[export] warning: --config differs from the run's own config (its checkpoint "
+      f"{step}) at {', '.join(diffs[:8])}{' ...' if len(diffs) > 8 else ''}; VERSION.json "
+      f"records the run's",
+      file=sys.stderr,
+    )
+  else:
+    run_config = given
   out = checkpoint_formats.save_npz(
     out, setup.model_cfg, jax.device_get(state_lib.eval_params(state))
   )
@@ -70,7 +100,7 @@ def export(config, workdir, out, step=None, *, extra=None) -> Path:
     step=step,
     workdir=str(workdir),
     exported=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-    config=json.loads(config.to_json_best_effort()),
+    config=run_config,
   )
   stamp.update(extra or {})
   checkpoint_formats.write_version(out, stamp)
