@@ -113,14 +113,6 @@ class Checkpointer:
     )
     return out["state"]
 
-  def restore_meta(self, step) -> dict:
-    """Only the meta JSON of checkpoint `step` ({} where it holds none)."""
-    try:
-      out = self._mgr.restore(int(step), args=ocp.args.Composite(meta=ocp.args.JsonRestore()))
-    except (KeyError, ValueError, FileNotFoundError):
-      return {}
-    return dict(out["meta"] or {})
-
   def wait(self):
     self._mgr.wait_until_finished()
 

@@ -75,10 +75,10 @@ def export(config, workdir, out, step=None, *, extra=None) -> Path:
     raise ValueError(f"{workdir}: no checkpoint at step {step} (have {sorted(steps)})")
   mesh = sharding.make_mesh(1, 1, devices=jax.devices()[:1])
   setup = loop.build(config, mesh, abstract_only=True)
-  state = ckpt.restore_state_only(step, setup.state)
-  given = json.loads(config.to_json_best_effort())
-  run_config = ckpt.restore_meta(step).get("config")
+  state, meta = ckpt.restore(step, setup.state)  # every checkpoint holds its meta item
   ckpt.close()
+  given = json.loads(config.to_json_best_effort())
+  run_config = (meta or {}).get("config")
   if run_config is not None and run_config != given:
     # the model's shape matched (the state restored), so only settings such as the schedule
     # or the data root differ: VERSION.json records what the run really trained with
