@@ -147,6 +147,60 @@ def test_probe_table_reads_curves(tmp_path, capsys):
     probes.plot({"p": [dict(step=1, total=1.0)]}, tmp_path / "none.png")
 
 
+def _chain():
+  spec = importlib.util.spec_from_file_location("chain", ROOT / "benchmarks" / "chain.py")
+  mod = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(mod)
+  return mod
+
+
+def test_chain_hours_count_session_gaps_at_the_runs_pace(tmp_path, capsys):
+  """benchmarks/chain.py: hours from the val stamps at each run's median pace (the steps
+  before the first record and a stop between sessions count at that pace), END cuts a run,
+  LABEL=MINUTES lengthens the chain, and the last third's best is found per direction."""
+  chain = _chain()
+  run = tmp_path / "a"
+  run.mkdir()
+  # run a: 1 s/step, a 10-hour stop between steps 2000 and 3000, one replayed record
+  recs = [
+    dict(step=1000, kind="val", time=1000.0, rot_err_deg=30.0, psnr=12.0),
+    dict(step=2000, kind="val", time=2000.0, rot_err_deg=20.0, psnr=13.0),
+    dict(step=2000, kind="val", time=2001.0, rot_err_deg=21.0, psnr=13.0),  # a resume replays
+    dict(step=3000, kind="val", time=2001.0 + 36000 + 1000, rot_err_deg=19.0, psnr=14.0),
+    dict(step=3000, kind="train", time=1.0),
+  ]
+  (run / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in recs) + "\n{cut")
+  # run b (a val-record file): 2 s/step, used to step 2000 of 3000
+  b = tmp_path / "b_val.jsonl"
+  b.write_text(
+    "\n".join(
+      json.dumps(dict(step=s, kind="val", time=2.0 * s, rot_err_deg=v, psnr=p))
+      for s, v, p in ((1000, 18.0, 13.5), (2000, 25.0, 12.0), (3000, 10.0, 20.0))
+    )
+  )
+  segments, rows = chain.build_chain([str(run), "gap=30", f"{b}:2000"])
+  hours = [s["hours"] for s in segments]
+  np.testing.assert_allclose(hours, [3003 / 3600, 0.5, 4000 / 3600], rtol=1e-6)  # 1.001 s/step
+  assert [s["label"] for s in segments] == ["a", "gap", "b"]
+  assert [r["step"] for r in rows] == [1000, 2000, 3000, 1000, 2000]  # b's 3000 is cut
+  assert rows[1]["rot_err_deg"] == 21.0  # the last record of a step wins
+  total = sum(hours)  # 2.44 h; last third from 1.63 h: b's two records only
+  assert chain.last_third(rows, total, "rot_err_deg") == (19.0, 18.0)
+  assert chain.last_third(rows, total, "psnr") == (14.0, 13.5)  # higher is better
+  chain.main([str(run), "gap=30", f"{b}:2000"])
+  out = capsys.readouterr().out
+  assert "| rot_err_deg | 19.0 | 18.0 |" in out and "| gap | 0.83 | 0.50 |" in out
+  with pytest.raises(ValueError, match="MINUTES must be a number"):
+    chain.parse_segment("x=soon")
+  with pytest.raises(ValueError, match=">= 2 validation records"):
+    chain.build_chain([f"{b}:1000"])
+  with pytest.raises(FileNotFoundError, match="no validation records"):
+    chain.build_chain([str(tmp_path / "missing")])
+  pytest.importorskip("matplotlib")
+  png = chain.plot(segments, rows, ["rot_err_deg", "psnr"], tmp_path / "chain.png", since_h=0.5)
+  assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 def test_long_run_stages_share_the_chosen_model_and_add_their_losses():
   from configs import tiny_long
 
