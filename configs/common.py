@@ -85,9 +85,17 @@ def base_config():
   c.loss.depth = ml_collections.ConfigDict(
     dict(gamma=1.0, alpha=0.2, quantile=0.98, min_elements=1000, grad_scales=4)
   )
+  # type_balance True: class-balanced CE; theta_beta / d_beta (None: the paper's Huber): the
+  # smooth L1 of that scale for the value terms (losses/joint.py)
   c.loss.joint = ml_collections.ConfigDict(
-    dict(huber_delta_theta=1.0, huber_delta_d=1.0, type_balance=False)
-  )  # True: class-balanced CE
+    dict(
+      huber_delta_theta=1.0,
+      huber_delta_d=1.0,
+      type_balance=False,
+      theta_beta=ml_collections.config_dict.placeholder(float),
+      d_beta=ml_collections.config_dict.placeholder(float),
+    )
+  )
   c.loss.smooth = ml_collections.ConfigDict(dict(channels=None))
   # VGGT's point-map loss (an auxiliary outside the paper; weight 0 = off; needs the point head)
   c.loss.points = ml_collections.ConfigDict(

@@ -64,6 +64,10 @@ No argument (or "baseline") is tiny stage 1 itself with the probe's logging. Mod
   objpoints   the point-map loss in the object frame (`loss.points.frame="object"`, NOCS-style
               canonical coordinates per pixel; with `points`): dense per-pixel supervision of
               the object's orientation in each image
+  l1values    the joint values' terms as smooth L1 (`loss.joint.theta_beta=0.05` rad,
+              `d_beta=0.01` normalized units, losses/joint.py) instead of the paper's Huber with
+              δ = 1, whose gradient on d is ≈ 20× under the axis term's: the drawers of a column
+              get the column's mean value and part discovery cannot split them
 Every probe validates every 100 steps on the same 10 validation examples (camera rotation
 error next to the identity guess, axis error, type accuracy, depth AbsRel). The paper-scale
 configs are untouched by all of this.
@@ -176,6 +180,11 @@ def _objpoints(c):
   c.loss.points.frame = "object"
 
 
+def _l1values(c):
+  c.loss.joint.theta_beta = 0.05
+  c.loss.joint.d_beta = 0.01
+
+
 def _half(c):
   c.data.downsample = 2
   c.data.height = c.data.width = 56
@@ -212,6 +221,7 @@ MODIFICATIONS = dict(
   objpoints=_objpoints,
   heldout=_heldout,
   mixed4=_mixed4,
+  l1values=_l1values,
   half=_half,
   patch7=_patch7,
   stem=_stem,
@@ -246,6 +256,7 @@ _ORDER = (
   "objpoints",
   "heldout",
   "mixed4",
+  "l1values",
   "pose_first",
   "pose_only",
   "batch2",

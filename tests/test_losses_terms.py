@@ -147,6 +147,40 @@ def test_joint_loss_values():
   np.testing.assert_allclose(out["joint_type"], np.log(3.0), rtol=1e-5)
 
 
+def test_joint_value_terms_as_smooth_l1():
+  """`theta_beta` / `d_beta`: the value terms become Huber(beta) / beta (slope 1 beyond beta),
+  the paper's Huber(δ=1) when unset; the gradient per prismatic pixel no longer shrinks with
+  the residual."""
+  b = make_example()
+  p = perfect_preds(b)
+  pri = b["joint_map"][..., 2] > 0.5
+  rev = b["joint_map"][..., 1] > 0.5
+  jm = p["joint_map"].at[..., 10].add(0.05 * pri).at[..., 9].add(0.3 * rev)
+  paper = joint_loss(dict(joint_map=jm), b, loss_cfg().joint)
+  np.testing.assert_allclose(paper["joint_d"], 0.5 * 0.05**2, rtol=1e-5)
+  np.testing.assert_allclose(paper["joint_theta"], 0.5 * 0.3**2, rtol=1e-5)
+  cfg = loss_cfg().joint
+  cfg.d_beta, cfg.theta_beta = 0.01, 0.05
+  out = joint_loss(dict(joint_map=jm), b, cfg)
+  np.testing.assert_allclose(out["joint_d"], 0.05 - 0.005, rtol=1e-5)  # |e| - beta / 2
+  np.testing.assert_allclose(out["joint_theta"], 0.3 - 0.025, rtol=1e-5)
+  small = p["joint_map"].at[..., 10].add(0.004 * pri)  # within beta: e² / (2 beta)
+  np.testing.assert_allclose(
+    joint_loss(dict(joint_map=small), b, cfg)["joint_d"], 0.004**2 / 0.02, rtol=1e-4
+  )
+  n_pri = float(jnp.sum(pri & b["mask"]))
+  for c, slope in ((loss_cfg().joint, 0.05), (cfg, 1.0)):
+    g = jax.grad(lambda j, c=c: joint_loss(dict(joint_map=j), b, c)["joint_d"])(jm)
+    np.testing.assert_allclose(float(jnp.max(g[..., 10])) * n_pri, slope, rtol=1e-4)
+  # finite at zero residual and with no prismatic pixel
+  b0 = dict(b, mask=jnp.zeros_like(b["mask"]))
+  g = jax.grad(lambda j: joint_loss(dict(joint_map=j), b0, cfg)["joint"])(p["joint_map"])
+  assert np.all(np.isfinite(np.asarray(g)))
+  cfg.d_beta = 0.0
+  with pytest.raises(ValueError, match="d_beta must be > 0"):
+    joint_loss(dict(joint_map=jm), b, cfg)
+
+
 def test_huber():
   x = jnp.array([-3.0, -1.0, 0.0, 0.5, 2.0])
   np.testing.assert_allclose(huber(x), [2.5, 0.5, 0.0, 0.125, 1.5])

@@ -70,6 +70,9 @@ def test_modifications_change_only_their_part():
   jh = tiny_probe.get_config("jointhead")
   assert loop.model_config(jh).trainable_groups == ("joint", "csa")
   assert (jh.loss.weights.pose, jh.loss.weights.depth, jh.loss.weights.joint) == (0, 0, 5)
+  lv = tiny_probe.get_config("l1values").loss.joint
+  assert (lv.theta_beta, lv.d_beta) == (0.05, 0.01)
+  assert base.loss.joint.theta_beta is None and base.loss.joint.d_beta is None
   with pytest.raises(ValueError, match="unknown modifications"):
     tiny_probe.get_config("points+pointz")
 

@@ -16,6 +16,13 @@ Each term is a masked mean over its own pixel set (static shapes, 0 when the set
   - d_perp of the pivot (6–8) from the GT axis line over revolute pixels (a prismatic joint's
     pivot does not affect its motion; inference clusters prismatic parts on the axis alone);
   - Huber on θ (9) over revolute pixels and on d (10) over prismatic pixels (paper).
+
+`theta_beta` / `d_beta` (default None = the paper's Huber) make that term the smooth L1 of
+scale beta, Huber(δ=beta) / beta: quadratic within beta, slope 1 beyond, like the axis term.
+The paper's Huber with δ = 1 stays quadratic over the whole range of d (normalized units, a
+drawer travels ≈ 0.1) and most of θ's, so its gradient is the residual itself: ≈ 0.05 per
+prismatic pixel against the axis term's 1, and a model that cannot tell the drawers of a column
+apart loses almost nothing by giving them all the mean value (RESULTS session 20).
 Pixel sets come from the GT one-hot type channels of `batch["joint_map"]` and `batch["mask"]`.
 """
 
@@ -35,6 +42,17 @@ from artsplat_jax.geometry.joints import (
 from artsplat_jax.losses._masked import field, huber, masked_mean
 
 
+def _value_term(residual, cfg, name):
+  """Per-pixel loss of a joint value residual: the paper's Huber(huber_delta_<name>), or the
+  smooth L1 Huber(beta) / beta when `<name>_beta` is set."""
+  beta = cfg.get(f"{name}_beta", None)
+  if beta is None:
+    return huber(residual, cfg[f"huber_delta_{name}"])
+  if not beta > 0:
+    raise ValueError(f"joint_loss: {name}_beta must be > 0 or None, got {beta}")
+  return huber(residual, beta) / beta
+
+
 def joint_loss(preds, batch, cfg):
   """Joint-map loss of one example.
 
@@ -42,7 +60,8 @@ def joint_loss(preds, batch, cfg):
     preds: `joint_map` [S, V, H, W, 11] (0–2 logits, 3–5 unit axis, 6–8 pivot, 9 θ rad, 10 d),
       canonical normalized frame.
     batch: `joint_map` [S, V, H, W, 11] (GT, type one-hot), `mask` [S, V, H, W] bool.
-    cfg: `huber_delta_theta`, `huber_delta_d`, optional `type_balance` (bool, default False).
+    cfg: `huber_delta_theta`, `huber_delta_d`, optional `type_balance` (bool, default False),
+      optional `theta_beta`, `d_beta` (float > 0 or None, default None: the paper's Huber).
 
   Returns:
     dict: joint_type, joint_axis, joint_pivot, joint_theta, joint_d, joint (their sum).
@@ -72,9 +91,9 @@ def joint_loss(preds, batch, cfg):
     joint_axis=masked_mean(axis_l1, rev | pri),
     joint_pivot=masked_mean(dperp, rev),
     joint_theta=masked_mean(
-      huber(pred[..., JM_THETA] - gt[..., JM_THETA], cfg.huber_delta_theta), rev
+      _value_term(pred[..., JM_THETA] - gt[..., JM_THETA], cfg, "theta"), rev
     ),
-    joint_d=masked_mean(huber(pred[..., JM_D] - gt[..., JM_D], cfg.huber_delta_d), pri),
+    joint_d=masked_mean(_value_term(pred[..., JM_D] - gt[..., JM_D], cfg, "d"), pri),
   )
   out["joint"] = sum(
     out[k] for k in ("joint_type", "joint_axis", "joint_pivot", "joint_theta", "joint_d")
