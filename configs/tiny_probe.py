@@ -66,8 +66,8 @@ No argument (or "baseline") is tiny stage 1 itself with the probe's logging. Mod
               the object's orientation in each image
   l1values    the joint values' terms as smooth L1 (`loss.joint.theta_beta=0.05` rad,
               `d_beta=0.01` normalized units, losses/joint.py) instead of the paper's Huber with
-              δ = 1, whose gradient on d is ≈ 20× under the axis term's: the drawers of a column
-              get the column's mean value and part discovery cannot split them
+              δ = 1, whose gradient on d is ≈ 20× under the axis term's (RESULTS session 20:
+              better single-joint Ang_m / Pos_m and θ, d itself still unlearned)
 Every probe validates every 100 steps on the same 10 validation examples (camera rotation
 error next to the identity guess, axis error, type accuracy, depth AbsRel). The paper-scale
 configs are untouched by all of this.

@@ -119,15 +119,16 @@ def test_camera_head_probe_moves_only_the_camera_group():
   assert moved.pop("camera") and not any(moved.values()), moved
 
 
-def _probes():
-  spec = importlib.util.spec_from_file_location("probes", ROOT / "benchmarks" / "probes.py")
+def _benchmark(name):
+  """benchmarks/<name>.py as a module (the scripts are not a package)."""
+  spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
   mod = importlib.util.module_from_spec(spec)
   spec.loader.exec_module(mod)
   return mod
 
 
 def test_probe_table_reads_curves(tmp_path, capsys):
-  probes = _probes()
+  probes = _benchmark("probes")
   run = tmp_path / "p1"
   run.mkdir()
   recs = [dict(step=s, kind="train", time=100.0 + 2 * s, total=1.0) for s in range(5, 205, 5)]
@@ -150,18 +151,11 @@ def test_probe_table_reads_curves(tmp_path, capsys):
     probes.plot({"p": [dict(step=1, total=1.0)]}, tmp_path / "none.png")
 
 
-def _chain():
-  spec = importlib.util.spec_from_file_location("chain", ROOT / "benchmarks" / "chain.py")
-  mod = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(mod)
-  return mod
-
-
 def test_chain_hours_count_session_gaps_at_the_runs_pace(tmp_path, capsys):
   """benchmarks/chain.py: hours from the val stamps at each run's median pace (the steps
   before the first record and a stop between sessions count at that pace), END cuts a run,
   LABEL=MINUTES lengthens the chain, and the last third's best is found per direction."""
-  chain = _chain()
+  chain = _benchmark("chain")
   run = tmp_path / "a"
   run.mkdir()
   # run a: 1 s/step, a 10-hour stop between steps 2000 and 3000, one replayed record

@@ -21,8 +21,8 @@ Each term is a masked mean over its own pixel set (static shapes, 0 when the set
 scale beta, Huber(δ=beta) / beta: quadratic within beta, slope 1 beyond, like the axis term.
 The paper's Huber with δ = 1 stays quadratic over the whole range of d (normalized units, a
 drawer travels ≈ 0.1) and most of θ's, so its gradient is the residual itself: ≈ 0.05 per
-prismatic pixel against the axis term's 1, and a model that cannot tell the drawers of a column
-apart loses almost nothing by giving them all the mean value (RESULTS session 20).
+prismatic pixel against the axis term's 1. On the tiny model (RESULTS session 20) the smooth L1
+helped single-joint Ang_m / Pos_m and θ at equal steps, but did not make the d channel learn.
 Pixel sets come from the GT one-hot type channels of `batch["joint_map"]` and `batch["mask"]`.
 """
 
